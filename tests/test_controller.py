@@ -1,0 +1,90 @@
+"""PushRecoveryController in closed loop with MuJoCo, and its handling of bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from wbc_push.controller import JointPDController, PushRecoveryController
+from wbc_push.sim.simulation import Simulation
+from wbc_push.sim.trial import PushRequest, TrialSpec, run_trial
+
+
+def _assert_within_limits(g1, cmd):
+    for arr in (cmd.q, cmd.dq, cmd.tau, cmd.kp, cmd.kd):
+        assert np.all(np.isfinite(arr))
+    assert np.all(cmd.q >= g1.q_min) and np.all(cmd.q <= g1.q_max)
+    assert np.all(np.abs(cmd.tau) <= g1.tau_max)
+    assert np.all(np.abs(cmd.dq) <= g1.v_max)
+
+
+def test_short_closed_loop_stand(g1, tasks):
+    result = run_trial(TrialSpec(duration=2.0), g1, tasks)
+    assert not result.fell
+    assert result.qp_failures == 0
+    assert result.max_pelvis_drift_m < 0.005
+    assert result.ticks == 1000
+
+
+def test_estimator_tracks_truth_while_standing(g1, tasks):
+    sim = Simulation(g1, tasks.sim)
+    ctrl = PushRecoveryController(g1, tasks, sim.control_period)
+    errors = []
+    while sim.time < 1.0:
+        cmd = ctrl.step(sim.read_state())
+        _assert_within_limits(g1, cmd)
+        sim.apply(cmd)
+        sim.step()
+        errors.append(np.linalg.norm(ctrl.last_info.com - sim.true_com()))
+    assert max(errors) < 0.01
+
+
+def test_nan_and_stale_input_give_safe_commands_and_are_counted(g1, tasks):
+    sim = Simulation(g1, tasks.sim)
+    ctrl = PushRecoveryController(g1, tasks, sim.control_period)
+    for _ in range(5):
+        sim.apply(ctrl.step(sim.read_state()))
+        sim.step()
+    good = sim.read_state()
+    bad_q = good.q.copy()
+    bad_q[3] = np.nan
+    cmd = ctrl.step(dataclasses.replace(good, q=bad_q))
+    assert cmd.safe_fallback and ctrl.stats.invalid_inputs == 1
+    _assert_within_limits(g1, cmd)
+    cmd = ctrl.step(good)
+    assert not cmd.safe_fallback
+    cmd = ctrl.step(good)  # the same time stamp again: stale
+    assert cmd.safe_fallback and ctrl.stats.stale_inputs == 1
+    _assert_within_limits(g1, cmd)
+    cmd = ctrl.step(dataclasses.replace(good, t=good.t + 0.002, imu_quat=np.full(4, np.inf)))
+    assert cmd.safe_fallback and ctrl.stats.invalid_inputs == 2
+    assert ctrl.stats.ticks == 9
+
+
+def test_failed_qp_gives_safe_command_within_limits(g1, tasks):
+    impossible = dataclasses.replace(tasks.wbc, min_normal_force=1000.0, torque_limit_scale=0.1)
+    sim = Simulation(g1, tasks.sim)
+    ctrl = PushRecoveryController(g1, dataclasses.replace(tasks, wbc=impossible), sim.control_period)
+    cmd = ctrl.step(sim.read_state())
+    assert cmd.safe_fallback
+    assert ctrl.stats.qp_failures == 1
+    _assert_within_limits(g1, cmd)
+    state = sim.read_state()
+    assert cmd.q == pytest.approx(np.clip(state.q, g1.q_min, g1.q_max))
+    assert np.all(cmd.dq == 0.0)
+
+
+def test_pd_baseline_holds_nominal_posture(g1):
+    cmd = JointPDController(g1).step(None)
+    assert cmd.q == pytest.approx(g1.q_standing)
+    assert np.all(cmd.tau == 0.0)
+
+
+@pytest.mark.parametrize("direction", [0.0, 180.0])
+def test_recovers_from_a_moderate_push(g1, tasks, direction):
+    result = run_trial(TrialSpec(push=PushRequest("pelvis", direction, 0.15, 0.1), duration=3.0), g1, tasks)
+    assert not result.fell
+    assert result.qp_failures == 0
+    assert result.bound_dv0_mps == pytest.approx(0.33, abs=0.03)

@@ -1,0 +1,95 @@
+"""The MuJoCo world built from the G1 URDF: mass, sensors, motor law, pushes, fall test."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from wbc_push.controller import PushRecoveryController
+from wbc_push.sim.simulation import Simulation, motor_torque
+from wbc_push.types import JointCommand, PushSpec
+
+GRAVITY = 9.81
+
+
+def test_world_mass_equals_urdf_mass(g1, tasks):
+    sim = Simulation(g1, tasks.sim)
+    model = sim.model
+    assert model.nq == 7 + 29  # the free joint is there: the base is not welded to the world
+    robot_mass = float(model.body_subtreemass[sim.index.base_body])
+    urdf_mass = sum(float(m.get("value")) for m in ET.parse(g1.urdf_path).getroot().iter("mass"))
+    assert urdf_mass == pytest.approx(33.34114202, abs=1e-6)
+    assert robot_mass == pytest.approx(urdf_mass, abs=1e-6)
+
+
+def test_joint_order_matches_robot_file(g1, tasks):
+    sim = Simulation(g1, tasks.sim)
+    hinge = mujoco.mjtJoint.mjJNT_HINGE
+    names = [sim.model.joint(i).name for i in range(sim.model.njnt) if sim.model.jnt_type[i] == hinge]
+    assert tuple(names) == g1.joint_names
+
+
+def test_motor_law_clips_to_effort():
+    n = 3
+    cmd = JointCommand(q=np.ones(n), dq=np.zeros(n), tau=np.array([0.0, 5.0, -50.0]), kp=np.full(n, 100.0),
+                       kd=np.full(n, 2.0))
+    tau = motor_torque(cmd, q=np.zeros(n), dq=np.array([0.0, 1.0, 0.0]), effort=np.array([10.0, 200.0, 30.0]))
+    # 0 + 100·1 → clipped to 10; 5 + 100 − 2·1 = 103 inside 200; −50 + 100 = 50 → clipped to 30.
+    assert tau == pytest.approx([10.0, 103.0, 30.0])
+
+
+def _settled_sim(g1, tasks, seconds: float = 0.6) -> Simulation:
+    sim = Simulation(g1, tasks.sim, ankle_ft=True)
+    ctrl = PushRecoveryController(g1, tasks, sim.control_period)
+    while sim.time < seconds:
+        sim.apply(ctrl.step(sim.read_state()))
+        sim.step()
+    return sim
+
+
+def test_sensors_read_the_robot_weight_at_rest(g1, tasks):
+    sim = _settled_sim(g1, tasks)
+    state = sim.read_state()
+    # The accelerometer reads the specific force: +g along the world's up axis at rest.
+    R = pin.Quaternion(*state.imu_quat).toRotationMatrix()
+    assert R @ state.imu_acc == pytest.approx([0.0, 0.0, GRAVITY], abs=0.05)
+    # The ankle F/T sensors carry everything above them.
+    feet_mass = sum(float(sim.model.body_subtreemass[b]) for b in sim.index.foot_bodies)
+    total_fz = state.foot_wrenches[:, 2].sum()
+    assert total_fz == pytest.approx((g1.total_mass - feet_mass) * GRAVITY, rel=0.01)
+    # And the floor carries all of it.
+    _, forces, other = sim.floor_contacts()
+    assert forces[:, 2].sum() == pytest.approx(g1.total_mass * GRAVITY, rel=0.01)
+    assert not other
+    # Joint torque sensors report what the motors apply: the knees carry load.
+    knee = [g1.joint_names.index("left_knee_joint"), g1.joint_names.index("right_knee_joint")]
+    assert np.all(np.abs(state.tau[knee]) > 5.0)
+
+
+def test_push_changes_momentum_by_its_impulse(g1, tasks):
+    sim = Simulation(g1, tasks.sim)
+    sim.model.opt.gravity[:] = 0.0  # free floating: momentum changes only by the push
+    sim.model.geom_contype[:] = 0
+    push = PushSpec.from_delta_v("pelvis", 90.0, 0.3, g1.total_mass, start=0.01, duration=0.1)
+    sim.add_push(push)
+    n = g1.n_joints
+    hold = JointCommand(g1.q_standing, np.zeros(n), np.zeros(n), g1.kp, g1.kd)
+    while sim.time < 0.2:
+        sim.apply(hold)
+        sim.step()
+    assert sim.true_com_velocity()[:2] == pytest.approx([0.0, 0.3], abs=0.01)
+
+
+def test_pd_alone_falls_and_fall_test_sees_it(g1, tasks):
+    sim = Simulation(g1, tasks.sim)
+    n = g1.n_joints
+    hold = JointCommand(g1.q_standing, np.zeros(n), np.zeros(n), g1.kp, g1.kd)
+    assert not sim.fallen(tasks.trial)
+    while sim.time < 4.0 and not sim.fallen(tasks.trial):
+        sim.apply(hold)
+        sim.step()
+    assert sim.fallen(tasks.trial)

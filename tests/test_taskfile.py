@@ -1,0 +1,40 @@
+"""Task file validation."""
+
+from __future__ import annotations
+
+import pytest
+
+from wbc_push.config import REPO_ROOT, ConfigError
+from wbc_push.taskfile import load_tasks
+
+
+def test_default_task_file_loads(tasks):
+    assert tasks.wbc.solver == "proxsuite"
+    assert tasks.wbc.com.kp.shape == (3,)
+    assert 0 < tasks.sim.timestep <= 0.002
+    assert not tasks.sim.noise.any()
+
+
+@pytest.mark.parametrize(("old", "new", "key"), [
+    ('solver = "proxsuite"', 'solver = "magic"', "wbc.solver"),
+    ("timestep_s = 0.001", "timestep_s = 0.01", "sim.timestep_s"),
+    ("kp = [40.0, 40.0, 60.0]", "kp = [40.0, 40.0]", "wbc.com.kp"),
+    ("gyro = 0.0", "gyro = -1.0", "sim.noise.gyro"),
+    ("gyro = 0.0", "gyroscope = 0.1", "sim.noise.gyroscope"),
+])
+def test_broken_task_file_names_key(tmp_path, old, new, key):
+    text = (REPO_ROOT / "tasks" / "default.toml").read_text()
+    assert old in text
+    path = tmp_path / "t.toml"
+    path.write_text(text.replace(old, new, 1))
+    with pytest.raises(ConfigError) as err:
+        load_tasks(str(path))
+    assert err.value.key == key
+
+
+def test_unknown_solver_error_lists_allowed(tmp_path):
+    text = (REPO_ROOT / "tasks" / "default.toml").read_text().replace('solver = "proxsuite"', 'solver = "x"')
+    path = tmp_path / "t.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match="proxsuite"):
+        load_tasks(str(path))

@@ -1,0 +1,131 @@
+"""The whole-body QP on the real G1 model: limits, contact constraints, failures, solver backends."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from wbc_push.robot import standing_configuration
+from wbc_push.wbc.qp import WholeBodyQP, contact_wrench_inequalities, polygon_halfplanes
+from wbc_push.wbc.terms import compute_model_terms
+
+STANCE = ("left", "right")
+
+
+def _terms(g1, qp, rng=None, joint_noise=0.0, velocity_noise=0.0):
+    q = standing_configuration(g1)
+    v = np.zeros(g1.model.nv)
+    if rng is not None:
+        q[7:] += joint_noise * rng.standard_normal(g1.n_joints)
+        q[7:] = np.clip(q[7:], g1.q_min, g1.q_max)
+        v[6:] = velocity_noise * rng.standard_normal(g1.n_joints)
+    return compute_model_terms(g1.model, g1.model.createData(), q, v, qp.contact_frames, qp.orientation_frames)
+
+
+def _standing_qp(g1, config):
+    qp = WholeBodyQP(g1, config)
+    terms = _terms(g1, qp)
+    qp.com.set_target(terms.com)
+    return qp
+
+
+def test_standing_solution_carries_the_weight(g1, tasks):
+    qp = _standing_qp(g1, tasks.wbc)
+    sol = qp.solve(_terms(g1, qp), STANCE)
+    assert sol.ok, sol.status
+    total_fz = sum(w[2] for w in sol.wrenches.values())
+    assert total_fz == pytest.approx(g1.total_mass * 9.81, rel=0.02)
+    assert np.max(np.abs(sol.acceleration)) < 1.0
+
+
+def _assert_contact_wrenches_feasible(g1, config, wrenches, tol=1e-5):
+    for name, f in wrenches.items():
+        foot = next(ft for ft in g1.feet if ft.name == name)
+        fx, fy, fz, mx, my, _ = f
+        assert fz >= config.min_normal_force - tol
+        assert abs(fx) <= config.friction_coefficient * fz + tol
+        assert abs(fy) <= config.friction_coefficient * fz + tol
+        cop = np.array([-my / fz, mx / fz])
+        normals, offsets = polygon_halfplanes(foot.sole_polygon, config.cop_margin)
+        assert np.all(normals @ cop <= offsets + tol), f"CoP {cop} outside the {name} sole"
+
+
+def test_torque_limits_hold_when_the_com_task_demands_more(g1, tasks):
+    """Ask the COG to jump 1 m sideways at once: the QP must stay inside the torque and contact limits."""
+    qp = _standing_qp(g1, tasks.wbc)
+    terms = _terms(g1, qp)
+    qp.com.set_target(terms.com + np.array([0.0, 1.0, -0.3]))
+    qp.com.kp = np.full(3, 5000.0)
+    unconstrained = qp.com.desired_acceleration(terms)
+    assert np.linalg.norm(unconstrained) > 1000.0
+    sol = qp.solve(terms, STANCE)
+    assert sol.ok, sol.status
+    limit = tasks.wbc.torque_limit_scale * g1.tau_max
+    assert np.all(np.abs(sol.tau) <= limit + 1e-5)
+    assert np.any(np.abs(sol.tau) >= limit - 1e-3), "the task should have driven some joint to its limit"
+    _assert_contact_wrenches_feasible(g1, tasks.wbc, sol.wrenches)
+
+
+def test_cop_in_sole_and_friction_in_pyramid_for_random_states(g1, tasks):
+    rng = np.random.default_rng(7)
+    qp = _standing_qp(g1, tasks.wbc)
+    base_terms = _terms(g1, qp)
+    solved = 0
+    for _ in range(20):
+        terms = _terms(g1, qp, rng, joint_noise=0.05, velocity_noise=0.5)
+        qp.com.set_target(base_terms.com + rng.normal(0.0, 0.1, 3))
+        sol = qp.solve(terms, STANCE)
+        if sol.ok:
+            solved += 1
+            _assert_contact_wrenches_feasible(g1, tasks.wbc, sol.wrenches)
+    assert solved >= 15
+
+
+def test_contact_rows_encode_the_cop_edges(g1):
+    foot = g1.feet[0]
+    W, w = contact_wrench_inequalities(foot, mu=0.5, margin=0.0, min_normal_force=1.0)
+    fz = 100.0
+    inside = np.array([0.0, 0.0, fz, 0.0, -0.1 * fz, 0.0])   # CoP x = −m_y / f_z = 0.1 < 0.12
+    outside = np.array([0.0, 0.0, fz, 0.0, -0.13 * fz, 0.0])  # CoP x = 0.13 > 0.12
+    assert np.all(W @ inside <= w + 1e-12)
+    assert np.any(W @ outside > w)
+
+
+def test_infeasible_problem_is_reported_not_returned(g1, tasks):
+    # 1000 N under each foot of a 33 kg robot, with the legs' torque limits: no (a, f) satisfies that.
+    impossible = dataclasses.replace(tasks.wbc, min_normal_force=1000.0, torque_limit_scale=0.1)
+    qp = _standing_qp(g1, impossible)
+    sol = qp.solve(_terms(g1, qp), STANCE)
+    assert not sol.ok
+    assert "INFEASIBLE" in sol.status
+    assert sol.tau is None and sol.acceleration is None
+
+
+def test_qpsolvers_backend_agrees_with_proxsuite(g1, tasks):
+    import qpsolvers
+
+    name = qpsolvers.available_solvers[0]
+    a = _standing_qp(g1, tasks.wbc)
+    b = _standing_qp(g1, dataclasses.replace(tasks.wbc, solver=name))
+    terms = _terms(g1, a, np.random.default_rng(3), joint_noise=0.02, velocity_noise=0.2)
+    sa, sb = a.solve(terms, STANCE), b.solve(terms, STANCE)
+    assert sa.ok and sb.ok
+    # Same optimum up to solver tolerance; the wrench split between the feet is only weakly regularised,
+    # so torques agree to a few hundredths of a newton-metre, accelerations closely.
+    assert sa.acceleration == pytest.approx(sb.acceleration, abs=1e-3)
+    assert sa.tau == pytest.approx(sb.tau, abs=0.05)
+
+
+def test_joint_acceleration_bounds_stop_at_the_limit(g1, tasks):
+    qp = WholeBodyQP(g1, tasks.wbc)
+    h = tasks.wbc.joint_limit_horizon
+    q = g1.q_max - 1e-3
+    v = np.full(g1.n_joints, 1.0)
+    lower, upper = qp.joint_acceleration_bounds(q, v)
+    assert np.all(lower <= upper)
+    assert np.all(q + v * h + 0.5 * upper * h * h <= g1.q_max + 1e-9)
+    past = g1.q_max + 0.01
+    lower, upper = qp.joint_acceleration_bounds(past, np.zeros(g1.n_joints))
+    assert np.all(upper < 0.0)  # already past the limit: only braking back is allowed

@@ -1,0 +1,126 @@
+"""The `wbc-push` command: stand, push and demo trials in MuJoCo.
+
+Every subcommand takes `--json` to print exactly one JSON object on stdout; otherwise it prints a short
+human-readable summary. Bad robot/task files end with a message naming the file, the key and what was
+expected (exit code 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from wbc_push.config import ConfigError
+from wbc_push.controller import VARIANTS
+from wbc_push.sim.trial import GAITS, PushRequest, TrialResult, TrialSpec, run_trial
+
+
+def _print(payload: dict, as_json: bool, title: str) -> None:
+    if as_json:
+        print(json.dumps(payload))
+        return
+    print(title)
+    for key, value in payload.items():
+        text = f"{value:.4f}" if isinstance(value, float) else str(value)
+        print(f"  {key:<20} {text}")
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robot", default="g1", help="robot file: name under robots/ or a path (default g1)")
+    p.add_argument("--tasks", default="default", help="task file: name under tasks/ or a path")
+    p.add_argument("--variant", default="full", choices=VARIANTS, help="controller variant")
+    p.add_argument("--rate", type=float, default=None, help="control rate in Hz (default: the robot file's)")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+
+def cmd_stand(args: argparse.Namespace) -> int:
+    result = run_trial(TrialSpec(robot=args.robot, tasks=args.tasks, variant=args.variant,
+                                 duration=args.duration, control_rate_hz=args.rate))
+    payload = {"fell": result.fell, "duration_s": round(result.duration_s, 6),
+               "max_pelvis_drift_m": result.max_pelvis_drift_m, "qp_failures": result.qp_failures,
+               "ticks": result.ticks}
+    if result.fell:
+        payload["fall_time_s"] = result.fall_time
+    _print(payload, args.json, f"stand: {args.robot}, variant {args.variant}")
+    return 0
+
+
+def push_payload(result: TrialResult, push: PushRequest) -> dict:
+    return {"recovered": result.recovered, "fell": result.fell, "dv_mps": push.dv,
+            "direction_deg": push.direction_deg, "bound_dv0_mps": result.bound_dv0_mps,
+            "qp_failures": result.qp_failures, "fall_time_s": result.fall_time,
+            "final_com_speed_mps": result.final_com_speed_mps}
+
+
+def cmd_push(args: argparse.Namespace) -> int:
+    push = PushRequest(args.body, args.direction, args.dv, args.push_duration)
+    result = run_trial(TrialSpec(robot=args.robot, tasks=args.tasks, variant=args.variant, gait=args.gait,
+                                 push=push, seed=args.seed, control_rate_hz=args.rate), keep_log=bool(args.log))
+    if args.log:
+        result.save_log(args.log)
+    _print(push_payload(result, push), args.json,
+           f"push: {args.robot}, {args.dv} m/s toward {args.direction}°, variant {args.variant}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from wbc_push.analysis.demo import run_demo
+
+    report = run_demo(robot=args.robot, tasks=args.tasks, out_dir=Path(args.out), video=not args.no_video,
+                      progress=not args.json)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print(f"demo report written to {Path(args.out).resolve() / 'report.md'}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="wbc-push", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    stand = sub.add_parser("stand", help="stand still and report drift and QP health")
+    _common(stand)
+    stand.add_argument("--duration", type=float, default=10.0, help="seconds to stand (default 10)")
+    stand.set_defaults(func=cmd_stand)
+
+    push = sub.add_parser("push", help="one push trial")
+    _common(push)
+    push.add_argument("--gait", default="stand", choices=GAITS)
+    push.add_argument("--body", default="pelvis", help="body the push is applied to")
+    push.add_argument("--direction", type=float, default=0.0, help="push direction in degrees (0 = +x)")
+    push.add_argument("--dv", type=float, required=True, help="push size: impulse / total mass (m/s)")
+    push.add_argument("--push-duration", type=float, default=0.1, help="seconds the force acts")
+    push.add_argument("--seed", type=int, default=0)
+    push.add_argument("--log", default=None, help="write the per-tick trial log to this .npz file")
+    push.set_defaults(func=cmd_push)
+
+    demo = sub.add_parser("demo", help="stand, take pushes from four sides, write a report")
+    demo.add_argument("--robot", default="g1")
+    demo.add_argument("--tasks", default="default")
+    demo.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
+    demo.add_argument("--no-video", action="store_true", help="skip the rendered GIF")
+    demo.add_argument("--json", action="store_true")
+    demo.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as exc:
+        print(f"wbc-push: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        print(f"wbc-push: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

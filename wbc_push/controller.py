@@ -1,0 +1,153 @@
+"""`PushRecoveryController.step(state) -> JointCommand`: the whole chain of one control tick.
+
+No I/O, no clock (time comes in `RobotState.t`), no simulator truth. Bad input or a failed QP never reaches
+the motors: the robot gets the safe command (hold the measured posture with the joint PD, keep the last good
+feed-forward torque), the event is counted in `stats` and logged.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from wbc_push.estimation import EstimatedState, LegKinematicsEstimator, yaw_rotation
+from wbc_push.robot import RobotSpec
+from wbc_push.taskfile import TaskConfig
+from wbc_push.types import JointCommand, RobotState
+from wbc_push.wbc.qp import WbcSolution, WholeBodyQP
+from wbc_push.wbc.terms import compute_model_terms
+
+log = logging.getLogger("wbc_push.controller")
+
+VARIANTS = ("full", "pd")
+
+
+@dataclass
+class ControllerStats:
+    ticks: int = 0
+    qp_failures: int = 0
+    invalid_inputs: int = 0
+    stale_inputs: int = 0
+    last_status: str = ""
+    failure_reasons: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class TickInfo:
+    """What one tick computed, for logs and plots (never fed back into the controller)."""
+
+    estimate: EstimatedState | None
+    solution: WbcSolution | None
+    com: np.ndarray | None
+    com_velocity: np.ndarray | None
+    step_time_s: float
+
+
+def clip_command(robot: RobotSpec, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, safe: bool) -> JointCommand:
+    """The last line before the motors: every field finite and inside joint, velocity and effort limits."""
+    q = np.clip(np.nan_to_num(q, nan=0.0), robot.q_min, robot.q_max)
+    dq = np.clip(np.nan_to_num(dq, nan=0.0), -robot.v_max, robot.v_max)
+    tau = np.clip(np.nan_to_num(tau, nan=0.0), -robot.tau_max, robot.tau_max)
+    return JointCommand(q, dq, tau, robot.kp.copy(), robot.kd.copy(), safe_fallback=safe)
+
+
+class JointPDController:
+    """Baseline: hold the nominal posture with the robot file's joint PD only."""
+
+    def __init__(self, robot: RobotSpec) -> None:
+        self.robot = robot
+        self.stats = ControllerStats()
+        self.last_info: TickInfo | None = None
+
+    def reset(self) -> None:
+        self.stats = ControllerStats()
+
+    def step(self, state: RobotState) -> JointCommand:
+        self.stats.ticks += 1
+        n = self.robot.n_joints
+        return clip_command(self.robot, self.robot.q_standing, np.zeros(n), np.zeros(n), safe=False)
+
+
+class PushRecoveryController:
+    """Whole-body push-recovery controller (double-support balance in this version)."""
+
+    def __init__(self, robot: RobotSpec, tasks: TaskConfig, control_period: float | None = None) -> None:
+        self.robot, self.tasks = robot, tasks
+        self.control_period = control_period or 1.0 / robot.control_rate_hz
+        self.model = robot.model
+        self.data = self.model.createData()
+        self.estimator = LegKinematicsEstimator(robot)
+        self.qp = WholeBodyQP(robot, tasks.wbc)
+        self.reset()
+
+    def reset(self) -> None:
+        self.estimator.reset()
+        self.qp.solver.reset()
+        self.stats = ControllerStats()
+        self._last_t: float | None = None
+        self._last_tau = np.zeros(self.robot.n_joints)
+        self._targets_set = False
+        self.last_info: TickInfo | None = None
+
+    def _set_targets(self, est: EstimatedState, terms_rotation: np.ndarray) -> None:
+        centres = []
+        for foot in self.robot.feet:
+            centroid = foot.sole_polygon.mean(axis=0)
+            centres.append(est.sole_positions[foot.name] + np.array([centroid[0], centroid[1], 0.0]))
+        support = np.mean(centres, axis=0)
+        self.qp.com.set_target(support + np.array([0.0, 0.0, self.robot.nominal_cog_height]))
+        heading = yaw_rotation(terms_rotation)
+        self.qp.torso.set_target(heading)
+        self.qp.pelvis.set_target(heading)
+        self.qp.angular_momentum.set_target(np.zeros(3))
+        self._targets_set = True
+
+    def _safe(self, state: RobotState, reason: str) -> JointCommand:
+        self.stats.failure_reasons[reason] = self.stats.failure_reasons.get(reason, 0) + 1
+        if self.stats.failure_reasons[reason] in (1, 10, 100, 1000):
+            log.warning("safe command at t=%.3f: %s (%d so far)", state.t, reason, self.stats.failure_reasons[reason])
+        n = self.robot.n_joints
+        q = state.q if np.all(np.isfinite(state.q)) else self.robot.q_standing
+        return clip_command(self.robot, q, np.zeros(n), self._last_tau, safe=True)
+
+    def step(self, state: RobotState) -> JointCommand:
+        start = time.perf_counter()
+        self.stats.ticks += 1
+        if not state.is_finite():
+            self.stats.invalid_inputs += 1
+            return self._safe(state, "non-finite sensor data")
+        if self._last_t is not None and state.t <= self._last_t:
+            self.stats.stale_inputs += 1
+            return self._safe(state, "stale sensor data (time did not advance)")
+        self._last_t = state.t
+
+        est = self.estimator.update(state)
+        terms = compute_model_terms(self.model, self.data, est.q, est.v, self.qp.contact_frames,
+                                    self.qp.orientation_frames)
+        if not self._targets_set:
+            self._set_targets(est, terms.orientations[self.robot.base_link].rotation)
+        solution = self.qp.solve(terms, est.stance)
+        self.stats.last_status = solution.status
+        if not solution.ok:
+            self.stats.qp_failures += 1
+            command = self._safe(state, f"QP failed: {solution.status}")
+        else:
+            dt = self.control_period
+            a = solution.acceleration[6:]
+            q_next = state.q + state.dq * dt + 0.5 * a * dt * dt
+            command = clip_command(self.robot, q_next, state.dq + a * dt, solution.tau, safe=False)
+            self._last_tau = command.tau
+        self.last_info = TickInfo(est, solution, terms.com, terms.com_velocity, time.perf_counter() - start)
+        return command
+
+
+def make_controller(variant: str, robot: RobotSpec, tasks: TaskConfig,
+                    control_period: float | None = None) -> PushRecoveryController | JointPDController:
+    if variant == "full":
+        return PushRecoveryController(robot, tasks, control_period)
+    if variant == "pd":
+        return JointPDController(robot)
+    raise ValueError(f"unknown controller variant '{variant}'; expected one of {list(VARIANTS)}")

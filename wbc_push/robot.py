@@ -1,0 +1,203 @@
+"""Robot description: `robots/<name>.toml` plus the URDF it names, as a validated `RobotSpec`.
+
+The URDF comes from an installed package (`example-robot-data` ships its files under
+`site-packages/cmeel.prefix/share/example-robot-data/`); nothing robot-specific is written in Python.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from wbc_push.config import ConfigError, Section, load_toml, resolve_data_file
+
+FOOT_NAMES = ("left", "right")
+
+
+def package_share_dir(package: str) -> Path:
+    """The `cmeel.prefix/share/<package>` folder of an installed cmeel package."""
+    for entry in sys.path:
+        candidate = Path(entry) / "cmeel.prefix" / "share" / package
+        if candidate.is_dir():
+            return candidate
+    raise FileNotFoundError(f"package '{package}' is not installed (no cmeel.prefix/share/{package} on sys.path)")
+
+
+@dataclass(frozen=True)
+class FootSpec:
+    """One foot: URDF link, sole frame offset in that link, and the sole polygon in the sole frame."""
+
+    name: str
+    link: str
+    sole_offset: np.ndarray
+    sole_polygon: np.ndarray  # (k, 2), counter-clockwise
+
+    @property
+    def sole_frame(self) -> str:
+        return f"{self.name}_sole"
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """Everything robot-specific, read from one robot file and checked against its URDF."""
+
+    path: Path
+    name: str
+    urdf_path: Path
+    package_dir: Path
+    base_link: str
+    torso_link: str
+    total_mass: float
+    joint_names: tuple[str, ...]
+    q_standing: np.ndarray
+    kp: np.ndarray
+    kd: np.ndarray
+    armature: np.ndarray
+    feet: tuple[FootSpec, FootSpec]
+    imu_link: str
+    has_ankle_ft: bool
+    control_rate_hz: float
+    nominal_cog_height: float
+    max_step_length: float
+    min_step_time: float
+    q_min: np.ndarray = field(repr=False)
+    q_max: np.ndarray = field(repr=False)
+    v_max: np.ndarray = field(repr=False)
+    tau_max: np.ndarray = field(repr=False)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_names)
+
+    @cached_property
+    def model(self) -> pin.Model:
+        """Pinocchio model: free-flyer base, armature from the robot file, one frame per sole."""
+        return build_pinocchio_model(self)
+
+
+def _polygon_is_ccw_convex(poly: np.ndarray) -> bool:
+    edges = np.roll(poly, -1, axis=0) - poly
+    nxt = np.roll(edges, -1, axis=0)
+    cross = edges[:, 0] * nxt[:, 1] - edges[:, 1] * nxt[:, 0]
+    return bool(np.all(cross > 0))
+
+
+def load_robot(name_or_path: str) -> RobotSpec:
+    """Load and validate `robots/<name>.toml` (or a path to a robot file)."""
+    path = resolve_data_file("robots", name_or_path)
+    root = Section(path, load_toml(path))
+    model_sec = root.section("model")
+    package = model_sec.string("package")
+    try:
+        share = package_share_dir(package)
+    except FileNotFoundError as exc:
+        raise ConfigError(path, "model.package", "an installed cmeel package", package) from exc
+    urdf_path = share / model_sec.string("urdf")
+    if not urdf_path.is_file():
+        raise ConfigError(path, "model.urdf", f"a URDF file under {share}", model_sec.string("urdf"))
+
+    full = pin.buildModelFromUrdf(str(urdf_path), pin.JointModelFreeFlyer())
+    urdf_joints = [full.names[i] for i in range(2, full.njoints)]
+    joints = root.section("joints")
+    names = joints.strings("names")
+    if names != urdf_joints:
+        raise ConfigError(path, "joints.names", f"the URDF's actuated joints in order {urdf_joints}", names)
+    n = len(names)
+    vec = (n,)
+    base_link = model_sec.string("base_link")
+    if not full.existFrame(base_link):
+        raise ConfigError(path, "model.base_link", "a link of the URDF", base_link)
+    torso_link = model_sec.string("torso_link")
+    if not full.existFrame(torso_link):
+        raise ConfigError(path, "model.torso_link", "a link of the URDF", torso_link)
+    urdf_mass = float(pin.computeTotalMass(full))
+    total_mass = model_sec.number("total_mass_kg", low=0.0)
+    if abs(total_mass - urdf_mass) > 1e-6 * max(1.0, urdf_mass):
+        raise ConfigError(path, "model.total_mass_kg", f"the URDF's total mass {urdf_mass:.8f} kg", total_mass)
+
+    q_min = full.lowerPositionLimit[7:].copy()
+    q_max = full.upperPositionLimit[7:].copy()
+    q_standing = joints.array("standing", vec)
+    outside = np.flatnonzero((q_standing < q_min) | (q_standing > q_max))
+    if outside.size:
+        raise ConfigError(path, "joints.standing", "values inside the URDF joint limits",
+                          f"{[names[i] for i in outside]} out of range")
+    kp = joints.array("kp", vec)
+    kd = joints.array("kd", vec)
+    armature = joints.array("armature", vec)
+    for key, arr in (("kp", kp), ("kd", kd), ("armature", armature)):
+        if np.any(arr < 0):
+            raise ConfigError(path, f"joints.{key}", "non-negative numbers", arr.tolist())
+
+    feet_sec = root.section("feet")
+    feet = []
+    for foot in FOOT_NAMES:
+        fs = feet_sec.section(foot)
+        link = fs.string("link")
+        if not full.existFrame(link):
+            raise ConfigError(path, f"feet.{foot}.link", "a link of the URDF", link)
+        poly = fs.array("sole_polygon")
+        if poly.ndim != 2 or poly.shape[1] != 2 or poly.shape[0] < 3 or not _polygon_is_ccw_convex(poly):
+            raise ConfigError(path, f"feet.{foot}.sole_polygon",
+                              "a convex counter-clockwise list of at least 3 [x, y] points", poly.tolist())
+        feet.append(FootSpec(foot, link, fs.array("sole_offset", (3,)), poly))
+
+    sensors = root.section("sensors")
+    imu_link = sensors.string("imu_link")
+    if not full.existFrame(imu_link):
+        raise ConfigError(path, "sensors.imu_link", "a link of the URDF", imu_link)
+    balance = root.section("balance")
+    return RobotSpec(
+        path=path,
+        name=model_sec.string("name"),
+        urdf_path=urdf_path,
+        package_dir=share.parent,
+        base_link=base_link,
+        torso_link=torso_link,
+        total_mass=urdf_mass,
+        joint_names=tuple(names),
+        q_standing=q_standing,
+        kp=kp,
+        kd=kd,
+        armature=armature,
+        feet=(feet[0], feet[1]),
+        imu_link=imu_link,
+        has_ankle_ft=sensors.boolean("ankle_force_torque"),
+        control_rate_hz=sensors.number("control_rate_hz", low=1.0, high=10000.0),
+        nominal_cog_height=balance.number("nominal_cog_height_m", low=0.05, high=3.0),
+        max_step_length=balance.number("max_step_length_m", low=0.0, high=3.0),
+        min_step_time=balance.number("min_step_time_s", low=0.01, high=10.0),
+        q_min=q_min,
+        q_max=q_max,
+        v_max=full.velocityLimit[6:].copy(),
+        tau_max=full.effortLimit[6:].copy(),
+    )
+
+
+def build_pinocchio_model(spec: RobotSpec) -> pin.Model:
+    """Free-flyer Pinocchio model of the robot with armature and sole frames added."""
+    model = pin.buildModelFromUrdf(str(spec.urdf_path), pin.JointModelFreeFlyer())
+    model.armature[6:] = spec.armature
+    for foot in spec.feet:
+        parent_frame = model.getFrameId(foot.link)
+        parent = model.frames[parent_frame]
+        placement = parent.placement * pin.SE3(np.eye(3), foot.sole_offset)
+        model.addFrame(pin.Frame(foot.sole_frame, parent.parentJoint, parent_frame, placement, pin.FrameType.OP_FRAME))
+    return model
+
+
+def standing_configuration(spec: RobotSpec) -> np.ndarray:
+    """Pinocchio configuration (x, y, z, qx, qy, qz, qw, joints) of the standing posture, soles at z = 0."""
+    model = spec.model
+    data = model.createData()
+    q = pin.neutral(model)
+    q[7:] = spec.q_standing
+    pin.framesForwardKinematics(model, data, q)
+    sole_z = np.mean([data.oMf[model.getFrameId(f.sole_frame)].translation[2] for f in spec.feet])
+    q[2] = -sole_z
+    return q

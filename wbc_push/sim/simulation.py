@@ -1,0 +1,177 @@
+"""Closed-loop MuJoCo simulation of one robot: motor law, sensors, pushes, ground truth for evaluation.
+
+The controller sees only `read_state()` (what the real robot reports). Everything under "truth" is for
+tests, logs and the fall test, never for the controller.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from wbc_push.robot import RobotSpec, standing_configuration
+from wbc_push.sim.world import build_world
+from wbc_push.taskfile import SimConfig, TrialConfig
+from wbc_push.types import JointCommand, PushSpec, RobotState
+
+
+def motor_torque(cmd: JointCommand, q: np.ndarray, dq: np.ndarray, effort: np.ndarray) -> np.ndarray:
+    """The drive's law, every physics step: τ = clip(tau + kp (q* − q) + kd (dq* − dq), ±effort)."""
+    return np.clip(cmd.tau + cmd.kp * (cmd.q - q) + cmd.kd * (cmd.dq - dq), -effort, effort)
+
+
+class Simulation:
+    """A robot in MuJoCo, stepped one control period at a time under a `JointCommand`."""
+
+    def __init__(self, robot: RobotSpec, sim: SimConfig, control_rate_hz: float | None = None,
+                 ankle_ft: bool | None = None, seed: int = 0) -> None:
+        self.robot = robot
+        self.noise = sim.noise
+        self.rng = np.random.default_rng(seed)
+        self.has_ft = robot.has_ankle_ft if ankle_ft is None else ankle_ft
+        self.model, self.index = build_world(robot, sim, ankle_ft=self.has_ft)
+        self.data = mujoco.MjData(self.model)
+        rate = control_rate_hz or robot.control_rate_hz
+        self.substeps = max(1, round(1.0 / (rate * self.model.opt.timestep)))
+        self.control_period = self.substeps * self.model.opt.timestep
+        self.pushes: list[PushSpec] = []
+        self._push_body = {}
+        self._command: JointCommand | None = None
+        self._foot_body_set = set(self.index.foot_bodies)
+        self.reset()
+
+    # --- set-up --------------------------------------------------------------------------------
+    def reset(self, q_joints: np.ndarray | None = None) -> None:
+        """Standing posture, soles on the floor, at rest; commands hold that posture."""
+        mujoco.mj_resetData(self.model, self.data)
+        q = standing_configuration(self.robot)
+        if q_joints is not None:
+            q[7:] = q_joints
+        self.data.qpos[0:3] = q[0:3]
+        self.data.qpos[3:7] = [q[6], q[3], q[4], q[5]]  # pinocchio (x,y,z,w) -> MuJoCo (w,x,y,z)
+        self.data.qpos[self.index.qpos_adr] = q[7:]
+        mujoco.mj_forward(self.model, self.data)
+        n = self.robot.n_joints
+        self._command = JointCommand(q[7:].copy(), np.zeros(n), np.zeros(n), self.robot.kp, self.robot.kd)
+        self.nominal_pelvis_height = float(q[2])
+
+    def add_push(self, push: PushSpec) -> None:
+        self._push_body[push.body] = self.model.body(push.body).id
+        self.pushes.append(push)
+
+    # --- the loop ------------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def read_state(self) -> RobotState:
+        """What the real robot reports: IMU, joint encoders and torques, ankle F/T when it has them."""
+        s, adr = self.data.sensordata, self.index.sensor_adr
+        names = self.robot.joint_names
+        q = np.array([s[adr[f"{n}_pos"]] for n in names])
+        dq = np.array([s[adr[f"{n}_vel"]] for n in names])
+        tau = np.array([s[adr[f"{n}_tau"]] for n in names])
+        wrenches = None
+        if self.has_ft:
+            wrenches = np.zeros((2, 6))
+            for i, foot in enumerate(self.robot.feet):
+                # MuJoCo reports the force the child exerts on the parent in the site frame: the
+                # ground reaction on the foot (plus the foot's own weight) has the opposite sign.
+                wrenches[i, :3] = -s[adr[f"{foot.name}_force"]: adr[f"{foot.name}_force"] + 3]
+                wrenches[i, 3:] = -s[adr[f"{foot.name}_torque"]: adr[f"{foot.name}_torque"] + 3]
+        gyro = s[adr["imu_gyro"]: adr["imu_gyro"] + 3].copy()
+        acc = s[adr["imu_acc"]: adr["imu_acc"] + 3].copy()
+        nz = self.noise
+        if nz.any():
+            n = len(names)
+            q = q + self.rng.normal(0.0, nz.joint_position, n)
+            dq = dq + self.rng.normal(0.0, nz.joint_velocity, n)
+            tau = tau + self.rng.normal(0.0, nz.joint_torque, n)
+            gyro = gyro + self.rng.normal(0.0, nz.gyro, 3)
+            acc = acc + self.rng.normal(0.0, nz.accelerometer, 3)
+            if wrenches is not None:
+                wrenches = wrenches + self.rng.normal(0.0, nz.force_torque, wrenches.shape)
+        return RobotState(
+            t=self.time, q=q, dq=dq, tau=tau,
+            imu_quat=s[adr["imu_quat"]: adr["imu_quat"] + 4].copy(),
+            imu_gyro=gyro, imu_acc=acc, foot_wrenches=wrenches,
+        )
+
+    def apply(self, command: JointCommand) -> None:
+        self._command = command
+
+    def step(self) -> None:
+        """Advance one control period under the last command, running the motor law every physics step."""
+        d, idx, cmd = self.data, self.index, self._command
+        for _ in range(self.substeps):
+            d.ctrl[:] = motor_torque(cmd, d.qpos[idx.qpos_adr], d.qvel[idx.dof_adr], self.robot.tau_max)
+            d.xfrc_applied[:] = 0.0
+            for push in self.pushes:
+                if push.active(d.time):
+                    body = self._push_body[push.body]
+                    point = d.xpos[body] + d.xmat[body].reshape(3, 3) @ push.point
+                    d.xfrc_applied[body, :3] += push.force
+                    d.xfrc_applied[body, 3:] += np.cross(point - d.xipos[body], push.force)
+            mujoco.mj_step(self.model, d)
+        d.xfrc_applied[:] = 0.0
+
+    # --- truth (evaluation only) ---------------------------------------------------------------
+    def true_com(self) -> np.ndarray:
+        return self.data.subtree_com[self.index.base_body].copy()
+
+    def true_com_velocity(self) -> np.ndarray:
+        mujoco.mj_subtreeVel(self.model, self.data)
+        return self.data.subtree_linvel[self.index.base_body].copy()
+
+    def true_angular_momentum(self) -> np.ndarray:
+        """Angular momentum of the whole robot about its COG (world frame)."""
+        mujoco.mj_subtreeVel(self.model, self.data)
+        return self.data.subtree_angmom[self.index.base_body].copy()
+
+    def pelvis_position(self) -> np.ndarray:
+        return self.data.xpos[self.index.base_body].copy()
+
+    def pelvis_roll_pitch(self) -> tuple[float, float]:
+        w, x, y, z = self.data.xquat[self.index.base_body]
+        roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+        pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+        return float(roll), float(pitch)
+
+    def floor_contacts(self) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Contact points and world forces between floor and robot; and whether a non-foot body touches."""
+        m, d = self.model, self.data
+        points, forces = [], []
+        other = False
+        wrench = np.zeros(6)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if self.index.floor_geom not in (c.geom1, c.geom2):
+                continue
+            robot_geom = c.geom2 if c.geom1 == self.index.floor_geom else c.geom1
+            if m.geom_bodyid[robot_geom] not in self._foot_body_set:
+                other = True
+            mujoco.mj_contactForce(m, d, i, wrench)
+            frame = c.frame.reshape(3, 3)
+            force = frame.T @ wrench[:3]
+            if c.geom1 != self.index.floor_geom:
+                force = -force
+            points.append(c.pos.copy())
+            forces.append(force)
+        return np.array(points).reshape(-1, 3), np.array(forces).reshape(-1, 3), other
+
+    def true_zmp(self) -> np.ndarray:
+        """Centre of pressure of all floor contacts (the ZMP on flat ground); NaN in flight."""
+        points, forces, _ = self.floor_contacts()
+        fz = forces[:, 2].sum() if len(forces) else 0.0
+        if fz < 1e-6:
+            return np.full(2, np.nan)
+        return (points[:, :2] * forces[:, 2:3]).sum(axis=0) / fz
+
+    def fallen(self, trial: TrialConfig) -> bool:
+        """DESIGN's fall test: pelvis low, torso tilted past the limits, or a non-foot body on the floor."""
+        if self.pelvis_position()[2] < trial.fall_height_fraction * self.nominal_pelvis_height:
+            return True
+        roll, pitch = self.pelvis_roll_pitch()
+        if abs(roll) > trial.fall_max_roll or abs(pitch) > trial.fall_max_pitch:
+            return True
+        return self.floor_contacts()[2]

@@ -1,0 +1,115 @@
+"""The MuJoCo world, built with `mujoco.MjSpec` from the robot's own URDF.
+
+Adds what a URDF cannot say: the free joint on the base (without it MuJoCo welds the base to the world
+and its mass vanishes), a floor, motors, the IMU site and sensors, joint sensors, optional ankle F/T.
+Collision: robot geoms touch the floor only (no self-collision), so any non-foot contact means a fall.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from wbc_push.robot import RobotSpec
+from wbc_push.taskfile import SimConfig
+
+ROBOT_COLLISION_TYPE = 2
+FLOOR_COLLISION_TYPE = 1
+
+
+@dataclass(frozen=True)
+class WorldIndex:
+    """Addresses into MjModel / MjData arrays for one robot."""
+
+    qpos_adr: np.ndarray       # actuated joints
+    dof_adr: np.ndarray
+    base_body: int
+    imu_site: int
+    floor_geom: int
+    foot_bodies: tuple[int, int]
+    ft_sites: tuple[int, int] | None
+    sensor_adr: dict[str, int]
+
+
+def _urdf_for_mujoco(robot: RobotSpec) -> str:
+    """The URDF text with package:// paths made absolute and MuJoCo compiler options added."""
+    text = robot.urdf_path.read_text()
+    text = text.replace("package://", f"{robot.package_dir}/")
+    start = text.find("<robot")
+    if start < 0:
+        raise ValueError(f"{robot.urdf_path}: no <robot> element")
+    end = text.find(">", start) + 1
+    compiler = '<mujoco><compiler discardvisual="false" fusestatic="false" strippath="false"/></mujoco>'
+    return text[:end] + compiler + text[end:]
+
+
+def build_world(robot: RobotSpec, sim: SimConfig, ankle_ft: bool = False) -> tuple[mujoco.MjModel, WorldIndex]:
+    """Compile the world: robot from its URDF on a free joint, floor, motors, sensors."""
+    spec = mujoco.MjSpec.from_string(_urdf_for_mujoco(robot))
+    spec.option.timestep = sim.timestep
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.modelname = robot.name
+
+    base = spec.body(robot.base_link)
+    base.add_freejoint(name="floating_base")
+    for geom in spec.geoms:
+        if geom.contype or geom.conaffinity:
+            geom.contype, geom.conaffinity = ROBOT_COLLISION_TYPE, 0
+            geom.friction = [sim.floor_friction, 0.005, 0.0001]
+
+    world = spec.worldbody
+    tex = spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                           builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=512, height=512,
+                           rgb1=[0.32, 0.36, 0.42], rgb2=[0.22, 0.25, 0.3])
+    mat = spec.add_material(name="grid", texrepeat=[8, 8], reflectance=0.05)
+    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
+    world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], material="grid",
+                   contype=FLOOR_COLLISION_TYPE, conaffinity=ROBOT_COLLISION_TYPE,
+                   friction=[sim.floor_friction, 0.005, 0.0001])
+    world.add_light(pos=[0, 0, 3], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+                    diffuse=[0.8, 0.8, 0.8])
+    spec.visual.global_.offwidth = 640
+    spec.visual.global_.offheight = 480
+
+    for name, armature, effort in zip(robot.joint_names, robot.armature, robot.tau_max, strict=True):
+        joint = spec.joint(name)
+        joint.armature = float(armature)
+        spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                          ctrlrange=[-effort, effort], ctrllimited=True)
+
+    imu_body = spec.body(robot.imu_link)
+    imu_body.add_site(name="imu")
+    st = mujoco.mjtSensor
+    obj_site = mujoco.mjtObj.mjOBJ_SITE
+    spec.add_sensor(name="imu_quat", type=st.mjSENS_FRAMEQUAT, objtype=obj_site, objname="imu")
+    spec.add_sensor(name="imu_gyro", type=st.mjSENS_GYRO, objtype=obj_site, objname="imu")
+    spec.add_sensor(name="imu_acc", type=st.mjSENS_ACCELEROMETER, objtype=obj_site, objname="imu")
+    for name in robot.joint_names:
+        spec.add_sensor(name=f"{name}_pos", type=st.mjSENS_JOINTPOS, objtype=mujoco.mjtObj.mjOBJ_JOINT, objname=name)
+        spec.add_sensor(name=f"{name}_vel", type=st.mjSENS_JOINTVEL, objtype=mujoco.mjtObj.mjOBJ_JOINT, objname=name)
+        spec.add_sensor(name=f"{name}_tau", type=st.mjSENS_ACTUATORFRC, objtype=mujoco.mjtObj.mjOBJ_ACTUATOR,
+                        objname=name)
+    if ankle_ft:
+        for foot in robot.feet:
+            spec.body(foot.link).add_site(name=f"{foot.name}_ft", pos=foot.sole_offset)
+            spec.add_sensor(name=f"{foot.name}_force", type=st.mjSENS_FORCE, objtype=obj_site,
+                            objname=f"{foot.name}_ft")
+            spec.add_sensor(name=f"{foot.name}_torque", type=st.mjSENS_TORQUE, objtype=obj_site,
+                            objname=f"{foot.name}_ft")
+
+    model = spec.compile()
+    actuated = [model.joint(n) for n in robot.joint_names]
+    sensor_adr = {model.sensor(i).name: int(model.sensor_adr[i]) for i in range(model.nsensor)}
+    index = WorldIndex(
+        qpos_adr=np.array([int(j.qposadr[0]) for j in actuated]),
+        dof_adr=np.array([int(j.dofadr[0]) for j in actuated]),
+        base_body=model.body(robot.base_link).id,
+        imu_site=model.site("imu").id,
+        floor_geom=model.geom("floor").id,
+        foot_bodies=(model.body(robot.feet[0].link).id, model.body(robot.feet[1].link).id),
+        ft_sites=(model.site("left_ft").id, model.site("right_ft").id) if ankle_ft else None,
+        sensor_adr=sensor_adr,
+    )
+    return model, index

@@ -1,0 +1,148 @@
+"""Task file (`tasks/<name>.toml`): QP weights and gains, simulation and trial settings, validated."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from wbc_push.config import ConfigError, Section, load_toml, resolve_data_file
+
+SOLVERS_NATIVE = ("proxsuite",)
+
+
+@dataclass(frozen=True)
+class PDTask:
+    """A weighted task with PD gains (vectors per axis where the file gives them)."""
+
+    weight: float
+    kp: np.ndarray
+    kd: np.ndarray
+
+
+@dataclass(frozen=True)
+class WbcConfig:
+    solver: str
+    friction_coefficient: float
+    cop_margin: float
+    min_normal_force: float
+    stance_velocity_gain: float
+    joint_limit_horizon: float
+    torque_limit_scale: float
+    com: PDTask
+    angular_momentum_weight: float
+    angular_momentum_kd: float
+    torso_orientation: PDTask
+    pelvis_orientation: PDTask
+    posture: PDTask
+    acceleration_weight: float
+    wrench_weight: float
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Standard deviations of white noise added to what the simulated robot reports."""
+
+    joint_position: float = 0.0
+    joint_velocity: float = 0.0
+    joint_torque: float = 0.0
+    gyro: float = 0.0
+    accelerometer: float = 0.0
+    force_torque: float = 0.0
+
+    def any(self) -> bool:
+        return any(v > 0 for v in vars(self).values())
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    timestep: float
+    floor_friction: float
+    noise: SensorNoise = SensorNoise()
+
+
+@dataclass(frozen=True)
+class TrialConfig:
+    settle: float
+    recovery_window: float
+    rest_velocity: float
+    fall_height_fraction: float
+    fall_max_roll: float
+    fall_max_pitch: float
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    path: Path
+    wbc: WbcConfig
+    sim: SimConfig
+    trial: TrialConfig
+
+
+def _pd_task(sec: Section, dim: int) -> PDTask:
+    def gain(key: str) -> np.ndarray:
+        raw = sec.raw(key)
+        if isinstance(raw, list):
+            arr = sec.array(key, (dim,))
+        else:
+            arr = np.full(dim, sec.number(key))
+        if np.any(arr < 0):
+            raise ConfigError(sec.path, f"{sec.prefix}.{key}", "non-negative gains", raw)
+        return arr
+
+    return PDTask(sec.number("weight", low=0.0), gain("kp"), gain("kd"))
+
+
+def load_tasks(name_or_path: str = "default") -> TaskConfig:
+    """Load and validate `tasks/<name>.toml` (or a path to a task file)."""
+    path = resolve_data_file("tasks", name_or_path)
+    root = Section(path, load_toml(path))
+    w = root.section("wbc")
+    solver = w.string("solver")
+    if solver not in SOLVERS_NATIVE:
+        import qpsolvers
+
+        allowed = [*SOLVERS_NATIVE, *qpsolvers.available_solvers]
+        if solver not in allowed:
+            raise ConfigError(path, "wbc.solver", f"one of {allowed}", solver)
+    am = w.section("angular_momentum")
+    reg = w.section("regularisation")
+    wbc = WbcConfig(
+        solver=solver,
+        friction_coefficient=w.number("friction_coefficient", low=0.01, high=2.0),
+        cop_margin=w.number("cop_margin_m", low=0.0, high=0.05),
+        min_normal_force=w.number("min_normal_force_n", low=0.0),
+        stance_velocity_gain=w.number("stance_velocity_gain", low=0.0),
+        joint_limit_horizon=w.number("joint_limit_horizon_s", low=1e-4, high=1.0),
+        torque_limit_scale=w.number("torque_limit_scale", low=0.1, high=1.0),
+        com=_pd_task(w.section("com"), 3),
+        angular_momentum_weight=am.number("weight", low=0.0),
+        angular_momentum_kd=am.number("kd", low=0.0),
+        torso_orientation=_pd_task(w.section("torso_orientation"), 3),
+        pelvis_orientation=_pd_task(w.section("pelvis_orientation"), 3),
+        posture=_pd_task(w.section("posture"), 1),
+        acceleration_weight=reg.number("acceleration_weight", low=0.0),
+        wrench_weight=reg.number("wrench_weight", low=0.0),
+    )
+    s = root.section("sim")
+    noise = SensorNoise()
+    if s.has("noise"):
+        ns = s.section("noise")
+        noise = SensorNoise(**{k: ns.number(k, low=0.0, default=0.0) for k in vars(SensorNoise())})
+        unknown = set(ns.keys()) - set(vars(noise))
+        if unknown:
+            raise ConfigError(path, f"sim.noise.{sorted(unknown)[0]}", f"one of {sorted(vars(noise))}")
+    sim = SimConfig(timestep=s.number("timestep_s", low=1e-4, high=0.002),
+                    floor_friction=s.number("floor_friction", low=0.0, high=5.0), noise=noise)
+    t = root.section("trial")
+    f = root.section("fall")
+    trial = TrialConfig(
+        settle=t.number("settle_s", low=0.0),
+        recovery_window=t.number("recovery_window_s", low=0.0),
+        rest_velocity=t.number("rest_velocity_mps", low=0.0),
+        fall_height_fraction=f.number("height_fraction", low=0.0, high=1.0),
+        fall_max_roll=f.number("max_roll_rad", low=0.0),
+        fall_max_pitch=f.number("max_pitch_rad", low=0.0),
+    )
+    return TaskConfig(path, wbc, sim, trial)

@@ -1,0 +1,226 @@
+"""Whole-body inverse-dynamics QP over x = (a, f): joint accelerations and stance-foot wrenches.
+
+    min_x  Σ_k w_k ‖A_k a − b_k‖² + w_a ‖a‖² + w_f ‖f‖²
+    s.t.   M_u a + h_u = J_uᵀ f                       floating-base dynamics (6 rows)
+           J_i a + J̇_i v = −K_s J_i v                 stance feet do not accelerate (drift damped)
+           |M_a a + h_a − J_aᵀ f| ≤ s τ_max            torque limits (τ is linear in x)
+           f_z ≥ f_min, |f_x|,|f_y| ≤ μ f_z           unilateral contact, friction pyramid
+           CoP = (−m_y, m_x)/f_z inside the shrunk sole, |m_z| ≤ μ r f_z
+           a_min(q, v) ≤ a_j ≤ a_max(q, v)             joint position and velocity limits
+τ = M_a a + h_a − J_aᵀ f is what the motors are asked for. Wrenches are in each sole frame.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from wbc_push.robot import FootSpec, RobotSpec
+from wbc_push.taskfile import WbcConfig
+from wbc_push.wbc.solvers import INFINITY, QpProblem, make_solver
+from wbc_push.wbc.tasks import AngularMomentumTask, ComTask, OrientationTask, PostureTask
+from wbc_push.wbc.terms import ModelTerms
+
+BASE_DOFS = 6
+WRENCH = 6
+
+
+def polygon_halfplanes(polygon: np.ndarray, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Outward normals N (k×2) and offsets d (k) with N p ≤ d inside a CCW convex polygon shrunk by margin."""
+    edges = np.roll(polygon, -1, axis=0) - polygon
+    normals = np.column_stack([edges[:, 1], -edges[:, 0]])
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    offsets = np.einsum("ij,ij->i", normals, polygon) - margin
+    return normals, offsets
+
+
+def contact_wrench_inequalities(foot: FootSpec, mu: float, margin: float,
+                                min_normal_force: float) -> tuple[np.ndarray, np.ndarray]:
+    """Rows W (k×6) and bounds w (k) with W f ≤ w for a sole wrench f = (f_x, f_y, f_z, m_x, m_y, m_z)."""
+    normals, offsets = polygon_halfplanes(foot.sole_polygon, margin)
+    if np.any(offsets <= 0):
+        raise ValueError(f"sole polygon of the {foot.name} foot does not contain its sole frame origin "
+                         f"after a {margin} m margin")
+    rows = [[0, 0, -1, 0, 0, 0], [1, 0, -mu, 0, 0, 0], [-1, 0, -mu, 0, 0, 0],
+            [0, 1, -mu, 0, 0, 0], [0, -1, -mu, 0, 0, 0]]
+    for (nx, ny), d in zip(normals, offsets, strict=True):
+        rows.append([0, 0, -d, ny, -nx, 0])  # n · (−m_y, m_x) ≤ d f_z
+    torsion = mu * float(offsets.min())
+    rows += [[0, 0, -torsion, 0, 0, 1], [0, 0, -torsion, 0, 0, -1]]
+    bounds = np.zeros(len(rows))
+    bounds[0] = -min_normal_force
+    return np.array(rows, float), bounds
+
+
+@dataclass(frozen=True)
+class _Layout:
+    nx: int
+    C: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    regularisation: np.ndarray
+
+
+@dataclass(frozen=True)
+class WbcSolution:
+    """Result of one QP tick. `ok` is False when the solver failed or its answer broke a constraint."""
+
+    ok: bool
+    status: str
+    acceleration: np.ndarray | None
+    tau: np.ndarray | None
+    wrenches: dict[str, np.ndarray] = field(default_factory=dict)
+    build_time_s: float = 0.0
+    solve_time_s: float = 0.0
+
+
+class WholeBodyQP:
+    """The inverse-dynamics QP with its tasks; `solve(terms, stance)` runs one tick."""
+
+    def __init__(self, robot: RobotSpec, config: WbcConfig) -> None:
+        self.robot, self.config = robot, config
+        self.nv = robot.model.nv
+        self.n_joints = robot.n_joints
+        self.feet = {foot.name: foot for foot in robot.feet}
+        self.com = ComTask(config.com.weight, config.com.kp, config.com.kd)
+        self.angular_momentum = AngularMomentumTask(config.angular_momentum_weight, config.angular_momentum_kd)
+        self.torso = OrientationTask(robot.torso_link, config.torso_orientation.weight,
+                                     config.torso_orientation.kp, config.torso_orientation.kd)
+        self.pelvis = OrientationTask(robot.base_link, config.pelvis_orientation.weight,
+                                      config.pelvis_orientation.kp, config.pelvis_orientation.kd)
+        self.posture = PostureTask(config.posture.weight, float(config.posture.kp[0]), float(config.posture.kd[0]))
+        self.posture.set_target(robot.q_standing)
+        self.tasks = [self.com, self.angular_momentum, self.torso, self.pelvis, self.posture]
+        self.contact_rows = {
+            name: contact_wrench_inequalities(foot, config.friction_coefficient, config.cop_margin,
+                                              config.min_normal_force)
+            for name, foot in self.feet.items()
+        }
+        self.tau_limit = config.torque_limit_scale * robot.tau_max
+        self.solver = make_solver(config.solver)
+        self._layouts: dict[tuple[str, ...], _Layout] = {}
+
+    @property
+    def contact_frames(self) -> tuple[str, ...]:
+        return tuple(f.sole_frame for f in self.robot.feet)
+
+    @property
+    def orientation_frames(self) -> tuple[str, ...]:
+        return (self.robot.torso_link, self.robot.base_link)
+
+    def joint_acceleration_bounds(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Acceleration bounds that keep q and v inside their limits over the configured horizon."""
+        h = self.config.joint_limit_horizon
+        r = self.robot
+        pos_lo, pos_hi = 2.0 * (r.q_min - q - v * h) / h**2, 2.0 * (r.q_max - q - v * h) / h**2
+        vel_lo, vel_hi = (-r.v_max - v) / h, (r.v_max - v) / h
+        lower, upper = np.maximum(pos_lo, vel_lo), np.minimum(pos_hi, vel_hi)
+        # Already past a limit, the two intervals do not meet: brake as hard as the velocity bound allows.
+        crossed = lower > upper
+        brake = np.where(pos_hi < vel_lo, vel_lo, vel_hi)
+        lower[crossed] = upper[crossed] = brake[crossed]
+        return lower, upper
+
+    def _layout(self, stance: tuple[str, ...]) -> _Layout:
+        """The parts of the problem that depend only on which feet are in stance, built once."""
+        layout = self._layouts.get(stance)
+        if layout is not None:
+            return layout
+        nv, n = self.nv, self.n_joints
+        nx = nv + WRENCH * len(stance)
+        n_contact_rows = sum(self.contact_rows[s][0].shape[0] for s in stance)
+        C = np.zeros((n + n_contact_rows, nx))
+        lower = np.full(n + n_contact_rows, -INFINITY)
+        upper = np.zeros(n + n_contact_rows)
+        row = n
+        for i, s in enumerate(stance):
+            W, w = self.contact_rows[s]
+            C[row: row + W.shape[0], nv + WRENCH * i: nv + WRENCH * (i + 1)] = W
+            upper[row: row + W.shape[0]] = w
+            row += W.shape[0]
+        regularisation = np.concatenate([np.full(nv, self.config.acceleration_weight),
+                                         np.full(nx - nv, self.config.wrench_weight)])
+        layout = _Layout(nx, C, lower, upper, regularisation)
+        self._layouts[stance] = layout
+        return layout
+
+    def build(self, terms: ModelTerms, stance: tuple[str, ...]) -> QpProblem:
+        nv, n = self.nv, self.n_joints
+        layout = self._layout(stance)
+        nx = layout.nx
+        H = np.diag(layout.regularisation)
+        g = np.zeros(nx)
+        for task in self.tasks:
+            if task.weight > 0:
+                task.add_normal_equations(terms, H[:nv, :nv], g[:nv])
+
+        jac = np.vstack([terms.contacts[self.feet[s].sole_frame].jacobian for s in stance]) if stance \
+            else np.zeros((0, nv))
+        M, h = terms.mass_matrix, terms.nonlinear
+        A = np.zeros((BASE_DOFS + jac.shape[0], nx))
+        A[:BASE_DOFS, :nv] = M[:BASE_DOFS]
+        A[:BASE_DOFS, nv:] = -jac[:, :BASE_DOFS].T
+        A[BASE_DOFS:, :nv] = jac
+        b = np.empty(A.shape[0])
+        b[:BASE_DOFS] = -h[:BASE_DOFS]
+        drift = np.concatenate([terms.contacts[self.feet[s].sole_frame].drift for s in stance]) if stance \
+            else np.zeros(0)
+        b[BASE_DOFS:] = -drift - self.config.stance_velocity_gain * (jac @ terms.v)
+
+        C = layout.C.copy()
+        C[:n, :nv] = M[BASE_DOFS:]
+        C[:n, nv:] = -jac[:, BASE_DOFS:].T
+        lower, upper = layout.lower.copy(), layout.upper.copy()
+        tau0 = h[BASE_DOFS:]
+        lower[:n] = -self.tau_limit - tau0
+        upper[:n] = self.tau_limit - tau0
+
+        lb = np.full(nx, -INFINITY)
+        ub = np.full(nx, INFINITY)
+        lb[BASE_DOFS:nv], ub[BASE_DOFS:nv] = self.joint_acceleration_bounds(terms.q[7:], terms.v[BASE_DOFS:])
+        return QpProblem(H, g, A, b, C, lower, upper, lb, ub)
+
+    def torques(self, terms: ModelTerms, stance: tuple[str, ...], x: np.ndarray) -> np.ndarray:
+        nv = self.nv
+        a, f = x[:nv], x[nv:]
+        tau = terms.mass_matrix[BASE_DOFS:] @ a + terms.nonlinear[BASE_DOFS:]
+        for i, s in enumerate(stance):
+            J = terms.contacts[self.feet[s].sole_frame].jacobian
+            tau -= J[:, BASE_DOFS:].T @ f[WRENCH * i: WRENCH * (i + 1)]
+        return tau
+
+    def check(self, problem: QpProblem, x: np.ndarray, tol: float = 1e-4) -> str | None:
+        """Why x breaks the problem's constraints (beyond tol, scaled), or None if it satisfies them."""
+        if not np.all(np.isfinite(x)):
+            return "non-finite solution"
+        eq = problem.A @ x - problem.b
+        if np.max(np.abs(eq), initial=0.0) > tol * (1.0 + np.max(np.abs(problem.b), initial=0.0)):
+            return f"equality residual {np.max(np.abs(eq)):.2e}"
+        cx = problem.C @ x
+        if np.any(cx > problem.upper + tol * (1 + np.abs(problem.upper))) or \
+                np.any(cx < problem.lower - tol * (1 + np.abs(problem.lower))):
+            return "inequality violated"
+        if np.any(x > problem.upperb + tol * (1 + np.abs(problem.upperb))) or \
+                np.any(x < problem.lb - tol * (1 + np.abs(problem.lb))):
+            return "bound violated"
+        return None
+
+    def solve(self, terms: ModelTerms, stance: tuple[str, ...]) -> WbcSolution:
+        start = time.perf_counter()
+        problem = self.build(terms, stance)
+        build_time = time.perf_counter() - start
+        result = self.solver.solve(problem)
+        if not result.solved or result.x is None:
+            return WbcSolution(False, result.status, None, None, build_time_s=build_time,
+                               solve_time_s=result.solve_time_s)
+        violation = self.check(problem, result.x)
+        if violation is not None:
+            self.solver.reset()
+            return WbcSolution(False, violation, None, None, build_time_s=build_time,
+                               solve_time_s=result.solve_time_s)
+        x = result.x
+        tau = self.torques(terms, stance, x)
+        wrenches = {s: x[self.nv + WRENCH * i: self.nv + WRENCH * (i + 1)].copy() for i, s in enumerate(stance)}
+        return WbcSolution(True, result.status, x[: self.nv].copy(), tau, wrenches, build_time, result.solve_time_s)

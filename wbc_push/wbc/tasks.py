@@ -1,0 +1,118 @@
+"""Weighted QP tasks over joint accelerations a: each gives rows (A, b) of the cost w ‖A a − b‖².
+
+Small objects with a `set_target`, in the style of mink and pink; gains and weights from tasks/*.toml.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from wbc_push.wbc.terms import ModelTerms
+
+
+class _WeightedTask:
+    """Adds w AᵀA to H and −w Aᵀb to g, for the task's rows (A, b)."""
+
+    weight: float
+
+    def rows(self, terms: ModelTerms) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def add_normal_equations(self, terms: ModelTerms, H: np.ndarray, g: np.ndarray) -> None:
+        A, b = self.rows(terms)
+        wA = self.weight * A.T
+        H += wA @ A
+        g -= wA @ b
+
+
+@dataclass
+class ComTask(_WeightedTask):
+    """COG tracking: J_com a + J̇_com v = c̈* + Kp (c* − c) + Kd (ċ* − ċ)."""
+
+    weight: float
+    kp: np.ndarray
+    kd: np.ndarray
+    target: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    target_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    target_acceleration: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def set_target(self, com: np.ndarray, velocity: np.ndarray | None = None,
+                   acceleration: np.ndarray | None = None) -> None:
+        self.target = np.asarray(com, float).copy()
+        self.target_velocity = np.zeros(3) if velocity is None else np.asarray(velocity, float)
+        self.target_acceleration = np.zeros(3) if acceleration is None else np.asarray(acceleration, float)
+
+    def desired_acceleration(self, terms: ModelTerms) -> np.ndarray:
+        return (self.target_acceleration + self.kp * (self.target - terms.com)
+                + self.kd * (self.target_velocity - terms.com_velocity))
+
+    def rows(self, terms: ModelTerms) -> tuple[np.ndarray, np.ndarray]:
+        return terms.com_jacobian, self.desired_acceleration(terms) - terms.com_drift
+
+
+@dataclass
+class AngularMomentumTask(_WeightedTask):
+    """Centroidal angular momentum: A_g,ang a + Ȧ_g,ang v = L̇* − Kd (L − L*)."""
+
+    weight: float
+    kd: float
+    target: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    target_rate: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def set_target(self, momentum: np.ndarray, rate: np.ndarray | None = None) -> None:
+        self.target = np.asarray(momentum, float).copy()
+        self.target_rate = np.zeros(3) if rate is None else np.asarray(rate, float)
+
+    def rows(self, terms: ModelTerms) -> tuple[np.ndarray, np.ndarray]:
+        rate = self.target_rate - self.kd * (terms.momentum[3:] - self.target)
+        return terms.centroidal_map[3:], rate - terms.centroidal_drift[3:]
+
+
+@dataclass
+class OrientationTask(_WeightedTask):
+    """A frame's orientation: ω̇ = Kp log(R* Rᵀ) − Kd ω (world frame)."""
+
+    frame: str
+    weight: float
+    kp: np.ndarray
+    kd: np.ndarray
+    target: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+    def set_target(self, rotation: np.ndarray) -> None:
+        self.target = np.asarray(rotation, float).copy()
+
+    def rows(self, terms: ModelTerms) -> tuple[np.ndarray, np.ndarray]:
+        f = terms.orientations[self.frame]
+        error = pin.log3(self.target @ f.rotation.T)
+        desired = self.kp * error - self.kd * f.angular_velocity
+        return f.jacobian, desired - f.drift
+
+
+@dataclass
+class PostureTask(_WeightedTask):
+    """Joint posture: a_j = Kp (q* − q) − Kd q̇ on the actuated joints."""
+
+    weight: float
+    kp: float
+    kd: float
+    target: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def set_target(self, q_joints: np.ndarray) -> None:
+        self.target = np.asarray(q_joints, float).copy()
+
+    def rows(self, terms: ModelTerms) -> tuple[np.ndarray, np.ndarray]:
+        nv = terms.v.size
+        n = self.target.size
+        A = np.zeros((n, nv))
+        A[:, nv - n:] = np.eye(n)
+        b = self.kp * (self.target - terms.q[-n:]) - self.kd * terms.v[-n:]
+        return A, b
+
+    def add_normal_equations(self, terms: ModelTerms, H: np.ndarray, g: np.ndarray) -> None:
+        n = self.target.size
+        joints = np.arange(H.shape[0] - n, H.shape[0])
+        H[joints, joints] += self.weight
+        g[-n:] -= self.weight * (self.kp * (self.target - terms.q[-n:]) - self.kd * terms.v[-n:])

@@ -1,0 +1,92 @@
+"""Model terms of one tick, computed once with Pinocchio and shared by every task and constraint."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+import pinocchio as pin
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+LOCAL = pin.ReferenceFrame.LOCAL
+
+
+@dataclass(frozen=True)
+class ContactFrameTerms:
+    """A contact frame: placement, LOCAL Jacobian (6 x nv, [linear; angular]) and drift J̇v (a = 0)."""
+
+    rotation: np.ndarray
+    translation: np.ndarray
+    jacobian: np.ndarray
+    drift: np.ndarray
+
+
+@dataclass(frozen=True)
+class OrientationFrameTerms:
+    """A frame's rotation, world angular Jacobian (3 x nv), angular drift and angular velocity (world)."""
+
+    rotation: np.ndarray
+    jacobian: np.ndarray
+    drift: np.ndarray
+    angular_velocity: np.ndarray
+
+
+@dataclass(frozen=True)
+class ModelTerms:
+    """M(q) a + h(q, v) = Sᵀτ + Σ Jᵢᵀ fᵢ, and the centroidal quantities, at one (q, v)."""
+
+    q: np.ndarray
+    v: np.ndarray
+    mass_matrix: np.ndarray
+    nonlinear: np.ndarray
+    com: np.ndarray
+    com_velocity: np.ndarray
+    com_jacobian: np.ndarray          # 3 x nv
+    com_drift: np.ndarray             # J̇_com v
+    centroidal_map: np.ndarray        # A_g, 6 x nv: h_g = A_g v = [linear; angular] momentum at the COG
+    centroidal_drift: np.ndarray      # Ȧ_g v
+    momentum: np.ndarray              # h_g
+    contacts: dict[str, ContactFrameTerms]
+    orientations: dict[str, OrientationFrameTerms]
+
+
+@cache
+def _strict_lower_indices(n: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.tril_indices(n, -1)
+
+
+def compute_model_terms(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray,
+                        contact_frames: tuple[str, ...], orientation_frames: tuple[str, ...]) -> ModelTerms:
+    """All Pinocchio terms the QP needs, in one pass over the model (`computeAllTerms`).
+
+    Its RNEA pass runs with a = 0, so frame and COG accelerations read afterwards are the drifts J̇v.
+    """
+    pin.computeAllTerms(model, data, q, v)
+    pin.updateFramePlacements(model, data)
+    pin.centerOfMass(model, data, pin.KinematicLevel.ACCELERATION, False)
+    mass_matrix = data.M.copy()
+    lower = _strict_lower_indices(model.nv)
+    mass_matrix[lower] = mass_matrix.T[lower]  # Pinocchio fills the upper triangle only
+    contacts = {}
+    for name in contact_frames:
+        fid = model.getFrameId(name)
+        placement = data.oMf[fid]
+        contacts[name] = ContactFrameTerms(
+            placement.rotation.copy(), placement.translation.copy(),
+            pin.getFrameJacobian(model, data, fid, LOCAL),
+            pin.getFrameAcceleration(model, data, fid, LOCAL).vector,
+        )
+    orientations = {}
+    for name in orientation_frames:
+        fid = model.getFrameId(name)
+        orientations[name] = OrientationFrameTerms(
+            data.oMf[fid].rotation.copy(),
+            pin.getFrameJacobian(model, data, fid, LWA)[3:],
+            pin.getFrameClassicalAcceleration(model, data, fid, LWA).angular,
+            pin.getFrameVelocity(model, data, fid, LWA).angular,
+        )
+    centroidal_map = data.Ag.copy()
+    return ModelTerms(q, v, mass_matrix, data.nle.copy(), data.com[0].copy(), data.vcom[0].copy(),
+                      data.Jcom.copy(), data.acom[0].copy(), centroidal_map, data.dAg @ v,
+                      centroidal_map @ v, contacts, orientations)
