@@ -202,7 +202,7 @@ class WholeBodyQP:
         if np.any(cx > problem.upper + tol * (1 + np.abs(problem.upper))) or \
                 np.any(cx < problem.lower - tol * (1 + np.abs(problem.lower))):
             return "inequality violated"
-        if np.any(x > problem.upperb + tol * (1 + np.abs(problem.upperb))) or \
+        if np.any(x > problem.ub + tol * (1 + np.abs(problem.ub))) or \
                 np.any(x < problem.lb - tol * (1 + np.abs(problem.lb))):
             return "bound violated"
         return None
