@@ -18,7 +18,7 @@ from wbc_push.robot import RobotSpec
 from wbc_push.taskfile import TaskConfig
 from wbc_push.types import JointCommand, RobotState
 from wbc_push.wbc.qp import WbcSolution, WholeBodyQP
-from wbc_push.wbc.terms import compute_model_terms
+from wbc_push.wbc.terms import ModelTermsComputer
 
 log = logging.getLogger("wbc_push.controller")
 
@@ -47,11 +47,17 @@ class TickInfo:
 
 
 def clip_command(robot: RobotSpec, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, safe: bool) -> JointCommand:
-    """The last line before the motors: every field finite and inside joint, velocity and effort limits."""
-    q = np.clip(np.nan_to_num(q, nan=0.0), robot.q_min, robot.q_max)
-    dq = np.clip(np.nan_to_num(dq, nan=0.0), -robot.v_max, robot.v_max)
-    tau = np.clip(np.nan_to_num(tau, nan=0.0), -robot.tau_max, robot.tau_max)
-    return JointCommand(q, dq, tau, robot.kp.copy(), robot.kd.copy(), safe_fallback=safe)
+    """The last line before the motors: every field finite and inside joint, velocity and effort limits.
+
+    A non-finite entry (never expected here) becomes the nominal posture, zero velocity, zero torque.
+    """
+    if not np.isfinite(q.sum() + dq.sum() + tau.sum()):
+        q = np.where(np.isfinite(q), q, robot.q_standing)
+        dq = np.where(np.isfinite(dq), dq, 0.0)
+        tau = np.where(np.isfinite(tau), tau, 0.0)
+        safe = True
+    return JointCommand(np.clip(q, robot.q_min, robot.q_max), np.clip(dq, -robot.v_max, robot.v_max),
+                        np.clip(tau, -robot.tau_max, robot.tau_max), robot.kp, robot.kd, safe_fallback=safe)
 
 
 class JointPDController:
@@ -78,9 +84,9 @@ class PushRecoveryController:
         self.robot, self.tasks = robot, tasks
         self.control_period = control_period or 1.0 / robot.control_rate_hz
         self.model = robot.model
-        self.data = self.model.createData()
         self.estimator = LegKinematicsEstimator(robot)
         self.qp = WholeBodyQP(robot, tasks.wbc)
+        self.terms = ModelTermsComputer(self.model, self.qp.contact_frames, self.qp.orientation_frames)
         self.reset()
 
     def reset(self) -> None:
@@ -125,8 +131,7 @@ class PushRecoveryController:
         self._last_t = state.t
 
         est = self.estimator.update(state)
-        terms = compute_model_terms(self.model, self.data, est.q, est.v, self.qp.contact_frames,
-                                    self.qp.orientation_frames)
+        terms = self.terms.compute(est.q, est.v)
         if not self._targets_set:
             self._set_targets(est, terms.orientations[self.robot.base_link].rotation)
         solution = self.qp.solve(terms, est.stance)

@@ -18,8 +18,13 @@ LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 def quat_wxyz_to_matrix(quat: np.ndarray) -> np.ndarray:
-    w, x, y, z = np.asarray(quat, float) / np.linalg.norm(quat)
-    return pin.Quaternion(w, x, y, z).toRotationMatrix()
+    """Rotation matrix of a (w, x, y, z) quaternion (normalised first)."""
+    w, x, y, z = (np.asarray(quat, float) / np.sqrt(np.dot(quat, quat))).tolist()
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
 
 
 def yaw_rotation(rotation: np.ndarray) -> np.ndarray:
@@ -53,32 +58,31 @@ class LegKinematicsEstimator:
             raise ValueError(f"{robot.path}: sensors.imu_link '{robot.imu_link}' must be rigidly attached to "
                              f"the base '{robot.base_link}'")
         self.imu_in_base = (base.placement.inverse() * imu.placement).rotation
-        self.sole_ids = {f.name: self.model.getFrameId(f.sole_frame) for f in robot.feet}
-        self.anchors: dict[str, np.ndarray] | None = None
+        self.stance = tuple(f.name for f in robot.feet)  # both feet, always, in this estimator
+        self._stance_ids = [self.model.getFrameId(f.sole_frame) for f in robot.feet]
+        self.anchors: np.ndarray | None = None  # world sole positions, one row per stance foot
 
     def reset(self) -> None:
         self.anchors = None
 
     def update(self, state: RobotState) -> EstimatedState:
         R = quat_wxyz_to_matrix(state.imu_quat) @ self.imu_in_base.T
-        q = np.zeros(self.model.nq)
+        model, data = self.model, self.data
+        q = np.empty(model.nq)
+        q[:3] = 0.0
         q[3:7] = pin.Quaternion(R).coeffs()
         q[7:] = state.q
-        v = np.zeros(self.model.nv)
+        v = np.empty(model.nv)
+        v[:3] = 0.0
         v[3:6] = self.imu_in_base @ state.imu_gyro
         v[6:] = state.dq
-        pin.forwardKinematics(self.model, self.data, q, v)
-        relative, velocity = {}, {}
-        for name, fid in self.sole_ids.items():
-            relative[name] = pin.updateFramePlacement(self.model, self.data, fid).translation.copy()
-            velocity[name] = pin.getFrameVelocity(self.model, self.data, fid, LWA).linear.copy()
+        pin.forwardKinematics(model, data, q, v)
+        stance = self.stance
+        relative = np.array([pin.updateFramePlacement(model, data, fid).translation for fid in self._stance_ids])
+        velocity = np.array([pin.getFrameVelocity(model, data, fid, LWA).linear for fid in self._stance_ids])
         if self.anchors is None:
-            height = -np.mean([p[2] for p in relative.values()])
-            self.anchors = {name: p + np.array([0.0, 0.0, height]) for name, p in relative.items()}
-        stance = tuple(relative)
-        base = np.mean([self.anchors[s] - relative[s] for s in stance], axis=0)
-        base_velocity_world = -np.mean([velocity[s] for s in stance], axis=0)
-        q[:3] = base
-        v[:3] = R.T @ base_velocity_world
-        soles = {s: self.anchors[s].copy() for s in stance}
-        return EstimatedState(state.t, q, v, stance, soles)
+            self.anchors = relative - [0.0, 0.0, relative[:, 2].mean()]
+        n = len(stance)
+        q[:3] = (self.anchors - relative).sum(axis=0) / n
+        v[:3] = R.T @ velocity.sum(axis=0) / -n
+        return EstimatedState(state.t, q, v, stance, dict(zip(stance, self.anchors.copy(), strict=True)))

@@ -29,10 +29,12 @@ class RobotState:
     foot_wrenches: np.ndarray | None = None
 
     def is_finite(self) -> bool:
-        arrays = [self.q, self.dq, self.tau, self.imu_quat, self.imu_gyro, self.imu_acc]
+        """True when every reading is finite (a sum is finite only if all its terms are)."""
+        total = self.t + self.q.sum() + self.dq.sum() + self.tau.sum() + self.imu_quat.sum() \
+            + self.imu_gyro.sum() + self.imu_acc.sum()
         if self.foot_wrenches is not None:
-            arrays.append(self.foot_wrenches)
-        return bool(np.isfinite(self.t) and all(np.all(np.isfinite(a)) for a in arrays))
+            total += self.foot_wrenches.sum()
+        return bool(np.isfinite(total))
 
 
 @dataclass(frozen=True)

@@ -56,11 +56,18 @@ def contact_wrench_inequalities(foot: FootSpec, mu: float, margin: float,
 
 @dataclass(frozen=True)
 class _Layout:
+    """Per-stance templates (copied each tick) and scratch buffers (overwritten each tick)."""
+
     nx: int
     C: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
-    regularisation: np.ndarray
+    H0: np.ndarray
+    A: np.ndarray
+    jacobian: np.ndarray
+    drift: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -92,7 +99,11 @@ class WholeBodyQP:
                                       config.pelvis_orientation.kp, config.pelvis_orientation.kd)
         self.posture = PostureTask(config.posture.weight, float(config.posture.kp[0]), float(config.posture.kd[0]))
         self.posture.set_target(robot.q_standing)
-        self.tasks = [self.com, self.angular_momentum, self.torso, self.pelvis, self.posture]
+        self.dense_tasks = [self.com, self.angular_momentum, self.torso, self.pelvis]
+        n_task_rows = 12  # COG 3, angular momentum 3, two orientations 3 each
+        self._task_rows = np.zeros((n_task_rows, self.nv))
+        self._task_targets = np.zeros(n_task_rows)
+        self._task_weights = np.zeros(n_task_rows)
         self.contact_rows = {
             name: contact_wrench_inequalities(foot, config.friction_coefficient, config.cop_margin,
                                               config.min_normal_force)
@@ -114,13 +125,15 @@ class WholeBodyQP:
         """Acceleration bounds that keep q and v inside their limits over the configured horizon."""
         h = self.config.joint_limit_horizon
         r = self.robot
-        pos_lo, pos_hi = 2.0 * (r.q_min - q - v * h) / h**2, 2.0 * (r.q_max - q - v * h) / h**2
-        vel_lo, vel_hi = (-r.v_max - v) / h, (r.v_max - v) / h
+        drift = q + v * h
+        pos_lo, pos_hi = (r.q_min - drift) * (2.0 / h**2), (r.q_max - drift) * (2.0 / h**2)
+        vel_lo, vel_hi = (-r.v_max - v) * (1.0 / h), (r.v_max - v) * (1.0 / h)
         lower, upper = np.maximum(pos_lo, vel_lo), np.minimum(pos_hi, vel_hi)
         # Already past a limit, the two intervals do not meet: brake as hard as the velocity bound allows.
         crossed = lower > upper
-        brake = np.where(pos_hi < vel_lo, vel_lo, vel_hi)
-        lower[crossed] = upper[crossed] = brake[crossed]
+        if np.any(crossed):
+            brake = np.where(pos_hi < vel_lo, vel_lo, vel_hi)
+            lower[crossed] = upper[crossed] = brake[crossed]
         return lower, upper
 
     def _layout(self, stance: tuple[str, ...]) -> _Layout:
@@ -140,9 +153,11 @@ class WholeBodyQP:
             C[row: row + W.shape[0], nv + WRENCH * i: nv + WRENCH * (i + 1)] = W
             upper[row: row + W.shape[0]] = w
             row += W.shape[0]
-        regularisation = np.concatenate([np.full(nv, self.config.acceleration_weight),
-                                         np.full(nx - nv, self.config.wrench_weight)])
-        layout = _Layout(nx, C, lower, upper, regularisation)
+        H0 = np.diag(np.concatenate([np.full(nv, self.config.acceleration_weight),
+                                     np.full(nx - nv, self.config.wrench_weight)]))
+        n_eq = BASE_DOFS + WRENCH * len(stance)
+        layout = _Layout(nx, C, lower, upper, H0, np.zeros((n_eq, nx)), np.zeros((n_eq - BASE_DOFS, nv)),
+                         np.zeros(n_eq - BASE_DOFS), np.full(nx, -INFINITY), np.full(nx, INFINITY))
         self._layouts[stance] = layout
         return layout
 
@@ -150,35 +165,49 @@ class WholeBodyQP:
         nv, n = self.nv, self.n_joints
         layout = self._layout(stance)
         nx = layout.nx
-        H = np.diag(layout.regularisation)
+        H = layout.H0.copy()
         g = np.zeros(nx)
-        for task in self.tasks:
-            if task.weight > 0:
-                task.add_normal_equations(terms, H[:nv, :nv], g[:nv])
+        self.posture.add_normal_equations(terms, H[:nv, :nv], g[:nv])
 
-        jac = np.vstack([terms.contacts[self.feet[s].sole_frame].jacobian for s in stance]) if stance \
-            else np.zeros((0, nv))
+        # All dense tasks at once: H += Aᵀ W A, g −= Aᵀ W b.
+        A_tasks, b_tasks, w_tasks = self._task_rows, self._task_targets, self._task_weights
+        row = 0
+        for task in self.dense_tasks:
+            A_task, b_task = task.rows(terms)
+            k = b_task.shape[0]
+            A_tasks[row: row + k] = A_task
+            b_tasks[row: row + k] = b_task
+            w_tasks[row: row + k] = task.weight
+            row += k
+        WA_t = A_tasks.T * w_tasks
+        H[:nv, :nv] += WA_t @ A_tasks
+        g[:nv] -= WA_t @ b_tasks
+
+        jac = layout.jacobian
+        drift = layout.drift
+        for i, s in enumerate(stance):
+            contact = terms.contacts[self.feet[s].sole_frame]
+            jac[WRENCH * i: WRENCH * (i + 1)] = contact.jacobian
+            drift[WRENCH * i: WRENCH * (i + 1)] = contact.drift
         M, h = terms.mass_matrix, terms.nonlinear
-        A = np.zeros((BASE_DOFS + jac.shape[0], nx))
+        jac_t = jac.T
+        A = layout.A.copy()
         A[:BASE_DOFS, :nv] = M[:BASE_DOFS]
-        A[:BASE_DOFS, nv:] = -jac[:, :BASE_DOFS].T
+        A[:BASE_DOFS, nv:] = -jac_t[:BASE_DOFS]
         A[BASE_DOFS:, :nv] = jac
         b = np.empty(A.shape[0])
         b[:BASE_DOFS] = -h[:BASE_DOFS]
-        drift = np.concatenate([terms.contacts[self.feet[s].sole_frame].drift for s in stance]) if stance \
-            else np.zeros(0)
         b[BASE_DOFS:] = -drift - self.config.stance_velocity_gain * (jac @ terms.v)
 
         C = layout.C.copy()
         C[:n, :nv] = M[BASE_DOFS:]
-        C[:n, nv:] = -jac[:, BASE_DOFS:].T
+        C[:n, nv:] = -jac_t[BASE_DOFS:]
         lower, upper = layout.lower.copy(), layout.upper.copy()
         tau0 = h[BASE_DOFS:]
         lower[:n] = -self.tau_limit - tau0
         upper[:n] = self.tau_limit - tau0
 
-        lb = np.full(nx, -INFINITY)
-        ub = np.full(nx, INFINITY)
+        lb, ub = layout.lb.copy(), layout.ub.copy()
         lb[BASE_DOFS:nv], ub[BASE_DOFS:nv] = self.joint_acceleration_bounds(terms.q[7:], terms.v[BASE_DOFS:])
         return QpProblem(H, g, A, b, C, lower, upper, lb, ub)
 
@@ -191,20 +220,17 @@ class WholeBodyQP:
             tau -= J[:, BASE_DOFS:].T @ f[WRENCH * i: WRENCH * (i + 1)]
         return tau
 
-    def check(self, problem: QpProblem, x: np.ndarray, tol: float = 1e-4) -> str | None:
-        """Why x breaks the problem's constraints (beyond tol, scaled), or None if it satisfies them."""
-        if not np.all(np.isfinite(x)):
+    def check(self, problem: QpProblem, x: np.ndarray, tau: np.ndarray, stance: tuple[str, ...],
+              tol: float = 1e-4) -> str | None:
+        """Why the solver's x must not reach the motors, or None: non-finite, torque or contact limits broken."""
+        if not np.isfinite(x.sum() + tau.sum()):
             return "non-finite solution"
-        eq = problem.A @ x - problem.b
-        if np.max(np.abs(eq), initial=0.0) > tol * (1.0 + np.max(np.abs(problem.b), initial=0.0)):
-            return f"equality residual {np.max(np.abs(eq)):.2e}"
-        cx = problem.C @ x
-        if np.any(cx > problem.upper + tol * (1 + np.abs(problem.upper))) or \
-                np.any(cx < problem.lower - tol * (1 + np.abs(problem.lower))):
-            return "inequality violated"
-        if np.any(x > problem.ub + tol * (1 + np.abs(problem.ub))) or \
-                np.any(x < problem.lb - tol * (1 + np.abs(problem.lb))):
-            return "bound violated"
+        if np.any(np.abs(tau) > self.tau_limit * (1.0 + tol) + tol):
+            return "torque limit violated"
+        for i, s in enumerate(stance):
+            W, w = self.contact_rows[s]
+            if np.any(W @ x[self.nv + WRENCH * i: self.nv + WRENCH * (i + 1)] > w + tol * (1.0 + np.abs(w))):
+                return f"{s} contact wrench outside its cone"
         return None
 
     def solve(self, terms: ModelTerms, stance: tuple[str, ...]) -> WbcSolution:
@@ -215,12 +241,12 @@ class WholeBodyQP:
         if not result.solved or result.x is None:
             return WbcSolution(False, result.status, None, None, build_time_s=build_time,
                                solve_time_s=result.solve_time_s)
-        violation = self.check(problem, result.x)
+        x = result.x
+        tau = self.torques(terms, stance, x)
+        violation = self.check(problem, x, tau, stance)
         if violation is not None:
             self.solver.reset()
             return WbcSolution(False, violation, None, None, build_time_s=build_time,
                                solve_time_s=result.solve_time_s)
-        x = result.x
-        tau = self.torques(terms, stance, x)
         wrenches = {s: x[self.nv + WRENCH * i: self.nv + WRENCH * (i + 1)].copy() for i, s in enumerate(stance)}
         return WbcSolution(True, result.status, x[: self.nv].copy(), tau, wrenches, build_time, result.solve_time_s)

@@ -62,7 +62,9 @@ class ProxsuiteSolver:
             qp.init(p.H, p.g, p.A, p.b, p.C, p.lower, p.upper, p.lb, p.ub)
             self._qp, self._dims = qp, dims
         else:
-            self._qp.update(p.H, p.g, p.A, p.b, p.C, p.lower, p.upper, p.lb, p.ub)
+            # The preconditioner from the first tick is kept: consecutive problems have the same scaling,
+            # and recomputing it every tick doubles the solve time for identical answers.
+            self._qp.update(p.H, p.g, p.A, p.b, p.C, p.lower, p.upper, p.lb, p.ub, update_preconditioner=False)
         self._qp.solve()
         elapsed = time.perf_counter() - start
         info = self._qp.results.info

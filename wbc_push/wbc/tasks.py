@@ -6,6 +6,7 @@ Small objects with a `set_target`, in the style of mink and pink; gains and weig
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cache
 
 import numpy as np
 import pinocchio as pin
@@ -13,8 +14,13 @@ import pinocchio as pin
 from wbc_push.wbc.terms import ModelTerms
 
 
+@cache
+def _joint_indices(nv: int, n: int) -> np.ndarray:
+    return np.arange(nv - n, nv)
+
+
 class _WeightedTask:
-    """Adds w AᵀA to H and −w Aᵀb to g, for the task's rows (A, b)."""
+    """A task's cost w ‖A a − b‖² adds w AᵀA to H and −w Aᵀb to g."""
 
     weight: float
 
@@ -23,9 +29,9 @@ class _WeightedTask:
 
     def add_normal_equations(self, terms: ModelTerms, H: np.ndarray, g: np.ndarray) -> None:
         A, b = self.rows(terms)
-        wA = self.weight * A.T
-        H += wA @ A
-        g -= wA @ b
+        wA_t = self.weight * A.T
+        H += wA_t @ A
+        g -= wA_t @ b
 
 
 @dataclass
@@ -113,6 +119,6 @@ class PostureTask(_WeightedTask):
 
     def add_normal_equations(self, terms: ModelTerms, H: np.ndarray, g: np.ndarray) -> None:
         n = self.target.size
-        joints = np.arange(H.shape[0] - n, H.shape[0])
+        joints = _joint_indices(H.shape[0], n)
         H[joints, joints] += self.weight
         g[-n:] -= self.weight * (self.kp * (self.target - terms.q[-n:]) - self.kd * terms.v[-n:])

@@ -1,9 +1,12 @@
-"""Model terms of one tick, computed once with Pinocchio and shared by every task and constraint."""
+"""Model terms of one tick, computed once with Pinocchio and shared by every task and constraint.
+
+This is the hot path of every tick: one `computeAllTerms` pass, then only reads. Its RNEA pass runs with
+a = 0, so the frame and COG accelerations read afterwards are the drifts J̇v.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cache
 
 import numpy as np
 import pinocchio as pin
@@ -12,7 +15,7 @@ LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 LOCAL = pin.ReferenceFrame.LOCAL
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class ContactFrameTerms:
     """A contact frame: placement, LOCAL Jacobian (6 x nv, [linear; angular]) and drift J̇v (a = 0)."""
 
@@ -22,7 +25,7 @@ class ContactFrameTerms:
     drift: np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class OrientationFrameTerms:
     """A frame's rotation, world angular Jacobian (3 x nv), angular drift and angular velocity (world)."""
 
@@ -32,7 +35,7 @@ class OrientationFrameTerms:
     angular_velocity: np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class ModelTerms:
     """M(q) a + h(q, v) = Sᵀτ + Σ Jᵢᵀ fᵢ, and the centroidal quantities, at one (q, v)."""
 
@@ -51,42 +54,47 @@ class ModelTerms:
     orientations: dict[str, OrientationFrameTerms]
 
 
-@cache
-def _strict_lower_indices(n: int) -> tuple[np.ndarray, np.ndarray]:
-    return np.tril_indices(n, -1)
+class ModelTermsComputer:
+    """Computes `ModelTerms` for one model and a fixed set of contact and orientation frames."""
+
+    def __init__(self, model: pin.Model, contact_frames: tuple[str, ...],
+                 orientation_frames: tuple[str, ...]) -> None:
+        self.model = model
+        self.data = model.createData()
+        self.contact_ids = {name: model.getFrameId(name) for name in contact_frames}
+        self.orientation_ids = {name: model.getFrameId(name) for name in orientation_frames}
+        self._lower = np.tril_indices(model.nv, -1)
+
+    def compute(self, q: np.ndarray, v: np.ndarray) -> ModelTerms:
+        model, data = self.model, self.data
+        pin.computeAllTerms(model, data, q, v)
+        pin.updateFramePlacements(model, data)
+        pin.centerOfMass(model, data, pin.KinematicLevel.ACCELERATION, False)
+        mass_matrix = data.M.copy()
+        mass_matrix[self._lower] = mass_matrix.T[self._lower]  # Pinocchio fills the upper triangle only
+        contacts = {}
+        for name, fid in self.contact_ids.items():
+            placement = data.oMf[fid]
+            contacts[name] = ContactFrameTerms(
+                placement.rotation.copy(), placement.translation.copy(),
+                pin.getFrameJacobian(model, data, fid, LOCAL),
+                pin.getFrameAcceleration(model, data, fid, LOCAL).vector,
+            )
+        orientations = {}
+        for name, fid in self.orientation_ids.items():
+            orientations[name] = OrientationFrameTerms(
+                data.oMf[fid].rotation.copy(),
+                pin.getFrameJacobian(model, data, fid, LWA)[3:],
+                pin.getFrameClassicalAcceleration(model, data, fid, LWA).angular,
+                pin.getFrameVelocity(model, data, fid, LWA).angular,
+            )
+        centroidal_map = data.Ag.copy()
+        return ModelTerms(q, v, mass_matrix, data.nle.copy(), data.com[0].copy(), data.vcom[0].copy(),
+                          data.Jcom.copy(), data.acom[0].copy(), centroidal_map, data.dAg @ v,
+                          centroidal_map @ v, contacts, orientations)
 
 
-def compute_model_terms(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray,
+def compute_model_terms(model: pin.Model, data: pin.Data | None, q: np.ndarray, v: np.ndarray,
                         contact_frames: tuple[str, ...], orientation_frames: tuple[str, ...]) -> ModelTerms:
-    """All Pinocchio terms the QP needs, in one pass over the model (`computeAllTerms`).
-
-    Its RNEA pass runs with a = 0, so frame and COG accelerations read afterwards are the drifts J̇v.
-    """
-    pin.computeAllTerms(model, data, q, v)
-    pin.updateFramePlacements(model, data)
-    pin.centerOfMass(model, data, pin.KinematicLevel.ACCELERATION, False)
-    mass_matrix = data.M.copy()
-    lower = _strict_lower_indices(model.nv)
-    mass_matrix[lower] = mass_matrix.T[lower]  # Pinocchio fills the upper triangle only
-    contacts = {}
-    for name in contact_frames:
-        fid = model.getFrameId(name)
-        placement = data.oMf[fid]
-        contacts[name] = ContactFrameTerms(
-            placement.rotation.copy(), placement.translation.copy(),
-            pin.getFrameJacobian(model, data, fid, LOCAL),
-            pin.getFrameAcceleration(model, data, fid, LOCAL).vector,
-        )
-    orientations = {}
-    for name in orientation_frames:
-        fid = model.getFrameId(name)
-        orientations[name] = OrientationFrameTerms(
-            data.oMf[fid].rotation.copy(),
-            pin.getFrameJacobian(model, data, fid, LWA)[3:],
-            pin.getFrameClassicalAcceleration(model, data, fid, LWA).angular,
-            pin.getFrameVelocity(model, data, fid, LWA).angular,
-        )
-    centroidal_map = data.Ag.copy()
-    return ModelTerms(q, v, mass_matrix, data.nle.copy(), data.com[0].copy(), data.vcom[0].copy(),
-                      data.Jcom.copy(), data.acom[0].copy(), centroidal_map, data.dAg @ v,
-                      centroidal_map @ v, contacts, orientations)
+    """One-off `ModelTerms` (tests, tools); the controller keeps a `ModelTermsComputer` instead."""
+    return ModelTermsComputer(model, contact_frames, orientation_frames).compute(q, v)

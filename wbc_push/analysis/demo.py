@@ -1,0 +1,391 @@
+"""The `wbc-push demo` report: the standing robot pushed from several sides, with plots and a GIF.
+
+The pushes (ΔV, directions, duration, body) and the video settings come from the `[demo]` table of the
+task file. For each push a closed-loop trial runs in MuJoCo; the demo writes `report.md` (a results
+table with the figures embedded), one PNG per push, an overview PNG, `summary.json`, and a GIF of the
+first push rendered headless with `mujoco.Renderer` and a camera tracking the pelvis.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import imageio.v3 as iio
+import mujoco
+import numpy as np
+
+from wbc_push.analysis.plots import PushPlot, plot_overview, plot_push
+from wbc_push.config import ConfigError, Section, load_toml
+from wbc_push.robot import RobotSpec, load_robot
+from wbc_push.sim.simulation import Simulation
+from wbc_push.sim.trial import PushRequest, TrialResult, TrialSpec, run_trial, support_polygon
+from wbc_push.taskfile import TaskConfig, load_tasks
+
+DEMO_KEYS = ("dv_mps", "directions_deg", "push_duration_s", "push_body", "video_fps", "video_width",
+             "video_height", "camera_distance_m", "camera_elevation_deg", "camera_azimuth_offset_deg")
+
+ARROW_RGBA = np.array([0.9, 0.1, 0.1, 1.0], dtype=np.float32)   # the push, drawn while it acts
+ARROW_LENGTH_M = 0.35
+ARROW_GAP_M = 0.12          # arrow tip stops this far from the pelvis origin
+ARROW_WIDTH_M = 0.025
+
+
+# --- settings ----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DemoSettings:
+    """The `[demo]` table of a task file, validated."""
+
+    path: Path
+    dv: float
+    directions: tuple[float, ...]
+    push_duration: float
+    push_body: str
+    video_fps: float
+    video_width: int
+    video_height: int
+    camera_distance: float
+    camera_elevation: float
+    camera_azimuth_offset: float
+
+
+def _positive(sec: Section, key: str) -> float:
+    value = sec.number(key)
+    if value <= 0.0:
+        raise ConfigError(sec.path, f"{sec.prefix}.{key}", "a positive number", value)
+    return value
+
+
+def _positive_int(sec: Section, key: str) -> int:
+    value = sec.raw(key)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ConfigError(sec.path, f"{sec.prefix}.{key}", "a positive integer", value)
+    return value
+
+
+def _directions(sec: Section, key: str) -> tuple[float, ...]:
+    arr = sec.array(key)
+    if arr.ndim != 1 or arr.size == 0:
+        raise ConfigError(sec.path, f"{sec.prefix}.{key}", "a non-empty list of angles in degrees",
+                          sec.raw(key))
+    return tuple(float(a) for a in arr)
+
+
+def load_demo_settings(tasks: TaskConfig) -> DemoSettings:
+    """Read and validate the `[demo]` table of the task file behind `tasks`."""
+    path = tasks.path
+    root = Section(path, load_toml(path))
+    if not root.has("demo"):
+        raise ConfigError(path, "demo", "a [demo] table (see tasks/default.toml)")
+    sec = root.section("demo")
+    unknown = sorted(set(sec.keys()) - set(DEMO_KEYS))
+    if unknown:
+        raise ConfigError(path, f"demo.{unknown[0]}", f"one of {list(DEMO_KEYS)}")
+    return DemoSettings(
+        path=path,
+        dv=_positive(sec, "dv_mps"),
+        directions=_directions(sec, "directions_deg"),
+        push_duration=_positive(sec, "push_duration_s"),
+        push_body=sec.string("push_body"),
+        video_fps=_positive(sec, "video_fps"),
+        video_width=_positive_int(sec, "video_width"),
+        video_height=_positive_int(sec, "video_height"),
+        camera_distance=_positive(sec, "camera_distance_m"),
+        camera_elevation=sec.number("camera_elevation_deg", low=-90.0, high=90.0),
+        camera_azimuth_offset=sec.number("camera_azimuth_offset_deg"),
+    )
+
+
+# --- per-tick probes ---------------------------------------------------------------------------
+class PolygonProbe:
+    """`on_tick` callback keeping the support polygon at the first tick at or after the push start."""
+
+    def __init__(self, push_start: float) -> None:
+        self.push_start = push_start
+        self.polygon: np.ndarray | None = None
+
+    def __call__(self, sim: Simulation) -> None:
+        if self.polygon is None and sim.time >= self.push_start - 1e-9:
+            self.polygon = support_polygon(sim)
+
+
+class FrameRecorder:
+    """`on_tick` callback rendering every k-th control tick (k set by the frame rate) off-screen.
+
+    It renders a copy of the model (no multisampling, no shadows, for speed on a CPU renderer), so the
+    simulated model is never touched. The camera looks at the pelvis from the side of the push.
+    """
+
+    def __init__(self, settings: DemoSettings, direction_deg: float) -> None:
+        self.settings = settings
+        self.frames: list[np.ndarray] = []
+        self.fps = settings.video_fps
+        self._direction = np.deg2rad(direction_deg)
+        self._camera = mujoco.MjvCamera()
+        self._camera.distance = settings.camera_distance
+        self._camera.elevation = settings.camera_elevation
+        self._camera.azimuth = direction_deg + settings.camera_azimuth_offset
+        self._renderer: Any = None
+        self._every = 1
+        self._ticks = 0
+
+    def _open(self, sim: Simulation) -> None:
+        s = self.settings
+        buffer = sim.model.vis.global_
+        if s.video_width > buffer.offwidth:
+            raise ConfigError(s.path, "demo.video_width", f"at most the offscreen width {buffer.offwidth}",
+                              s.video_width)
+        if s.video_height > buffer.offheight:
+            raise ConfigError(s.path, "demo.video_height",
+                              f"at most the offscreen height {buffer.offheight}", s.video_height)
+        model = copy.copy(sim.model)
+        model.vis.quality.offsamples = 0
+        self._renderer = mujoco.Renderer(model, s.video_height, s.video_width)
+        self._every = max(1, round(1.0 / (s.video_fps * sim.control_period)))
+        self.fps = 1.0 / (self._every * sim.control_period)
+
+    def __call__(self, sim: Simulation) -> None:
+        if self._renderer is None:
+            self._open(sim)
+        self._ticks += 1
+        if (self._ticks - 1) % self._every:
+            return
+        self.frames.append(self._render(sim))
+
+    def _render(self, sim: Simulation) -> np.ndarray:
+        pelvis = sim.pelvis_position()
+        self._camera.lookat[:] = pelvis
+        self._renderer.update_scene(sim.data, self._camera)
+        scene = self._renderer.scene
+        scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+        if any(push.active(sim.time) for push in sim.pushes):
+            self._draw_arrow(scene, pelvis)
+        return self._renderer.render().copy()
+
+    def _draw_arrow(self, scene: Any, pelvis: np.ndarray) -> None:
+        if scene.ngeom >= scene.maxgeom:
+            return
+        u = np.array([np.cos(self._direction), np.sin(self._direction), 0.0])
+        tail = pelvis - (ARROW_GAP_M + ARROW_LENGTH_M) * u
+        tip = pelvis - ARROW_GAP_M * u
+        geom = scene.geoms[scene.ngeom]
+        mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_ARROW, np.zeros(3), np.zeros(3), np.eye(3).ravel(),
+                            ARROW_RGBA)
+        mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_ARROW, ARROW_WIDTH_M, tail, tip)
+        scene.ngeom += 1
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def write_gif(self, path: Path) -> Path:
+        iio.imwrite(path, np.stack(self.frames), duration=gif_frame_durations(len(self.frames), self.fps),
+                    loop=0)
+        return path
+
+
+def gif_frame_durations(count: int, fps: float) -> list[int]:
+    """Per-frame GIF delays in ms: GIF stores 10 ms steps, so round the cumulative time, not each frame."""
+    ends = np.round(np.arange(count + 1) * 100.0 / fps) * 10.0
+    return [max(10, int(d)) for d in np.diff(ends)]
+
+
+def _chain(*callbacks: Callable[[Simulation], None] | None) -> Callable[[Simulation], None]:
+    active = [c for c in callbacks if c is not None]
+
+    def on_tick(sim: Simulation) -> None:
+        for callback in active:
+            callback(sim)
+
+    return on_tick
+
+
+# --- one push ----------------------------------------------------------------------------------
+@dataclass
+class PushOutcome:
+    """One demo push: its trial result, the support polygon at the push, and where its figure went."""
+
+    direction_deg: float
+    result: TrialResult
+    polygon: np.ndarray | None
+    wall_s: float
+    figure: Path | None = None
+    video: Path | None = None
+
+
+def max_cog_excursion(log: dict[str, np.ndarray], push_start: float) -> float:
+    """Largest horizontal distance of the true COG from where it was when the push started."""
+    t, com = log["t"], log["com_true"]
+    if len(t) == 0:
+        return 0.0
+    i0 = min(int(np.searchsorted(t, push_start - 1e-9)), len(t) - 1)
+    return float(np.max(np.linalg.norm(com[i0:, :2] - com[i0, :2], axis=1)))
+
+
+def _file_stem(direction_deg: float) -> str:
+    return f"push_{direction_deg:g}deg"
+
+
+def _run_push(spec: TrialSpec, robot: RobotSpec, tasks: TaskConfig, recorder: FrameRecorder | None) -> PushOutcome:
+    assert spec.push is not None
+    probe = PolygonProbe(tasks.trial.settle)
+    start = time.perf_counter()
+    try:
+        result = run_trial(spec, robot=robot, tasks=tasks, keep_log=True, on_tick=_chain(probe, recorder))
+    finally:
+        if recorder is not None:
+            recorder.close()
+    return PushOutcome(spec.push.direction_deg, result, probe.polygon, time.perf_counter() - start)
+
+
+def _push_summary(outcome: PushOutcome, settings: DemoSettings, push_start: float) -> dict[str, Any]:
+    r = outcome.result
+    return {
+        "direction_deg": outcome.direction_deg,
+        "dv_mps": settings.dv,
+        "push_duration_s": settings.push_duration,
+        "bound_dv0_mps": None if r.bound_dv0_mps is None else float(r.bound_dv0_mps),
+        "recovered": bool(r.recovered),
+        "fell": bool(r.fell),
+        "fall_time_s": None if r.fall_time is None else float(r.fall_time),
+        "qp_failures": int(r.qp_failures),
+        "max_cog_excursion_m": max_cog_excursion(r.log, push_start),
+        "max_pelvis_drift_m": float(r.max_pelvis_drift_m),
+        "final_com_speed_mps": float(r.final_com_speed_mps),
+        "duration_s": float(r.duration_s),
+        "wall_s": round(outcome.wall_s, 2),
+        "figure": None if outcome.figure is None else str(outcome.figure),
+        "video": None if outcome.video is None else str(outcome.video),
+    }
+
+
+def _progress_line(index: int, count: int, push: dict[str, Any]) -> str:
+    verdict = "FELL" if push["fell"] else ("recovered" if push["recovered"] else "standing, not at rest")
+    bound = "n/a" if push["bound_dv0_mps"] is None else f"{push['bound_dv0_mps']:.3f} m/s"
+    return (f"push {index}/{count}: {push['direction_deg']:g}° ΔV {push['dv_mps']:g} m/s -> {verdict} "
+            f"(bound ΔV0 {bound}, max COG excursion {push['max_cog_excursion_m'] * 1000:.1f} mm, "
+            f"{push['qp_failures']} QP failures, {push['wall_s']:.1f} s)")
+
+
+# --- the report --------------------------------------------------------------------------------
+def _yes_no(flag: bool) -> str:
+    return "yes" if flag else "no"
+
+
+def _table(pushes: Sequence[dict[str, Any]]) -> list[str]:
+    lines = ["| direction [°] | ΔV [m/s] | bound ΔV₀ [m/s] | recovered | fell | QP failures "
+             "| max COG excursion [mm] | final COG speed [m/s] |",
+             "|---:|---:|---:|:---:|:---:|---:|---:|---:|"]
+    for p in pushes:
+        bound = "n/a" if p["bound_dv0_mps"] is None else f"{p['bound_dv0_mps']:.3f}"
+        lines.append(f"| {p['direction_deg']:g} | {p['dv_mps']:g} | {bound} | {_yes_no(p['recovered'])} "
+                     f"| {_yes_no(p['fell'])} | {p['qp_failures']} | {p['max_cog_excursion_m'] * 1000:.1f} "
+                     f"| {p['final_com_speed_mps']:.4f} |")
+    return lines
+
+
+def _report_text(summary: dict[str, Any]) -> str:
+    s = summary["settings"]
+    lines = [
+        f"# Push-recovery demo: {summary['robot']}",
+        "",
+        f"Task file `{summary['tasks']}`, controller variant `{summary['variant']}`, standing. Each push acts "
+        f"on the `{s['push_body']}` for {s['push_duration_s']:g} s, starting at t = {s['push_start_s']:g} s, "
+        f"in a trial of {s['trial_duration_s']:g} s; "
+        "0° is +x (forward), 90° is +y (left). ΔV is impulse / total mass; bound ΔV₀ = ω·r is the "
+        "zero-step capturability bound along the push direction (LIPM), from the support polygon at the "
+        "push. Recovered: not fallen and the COG back at rest at the end of the trial.",
+        "",
+        *_table(summary["pushes"]),
+        "",
+        f"Wall time: {summary['wall_s']:.1f} s.",
+        "",
+    ]
+    if summary["video"] is not None:
+        first = summary["pushes"][0]["direction_deg"]
+        lines += ["## Video", "", f"The push from {first:g}° (the red arrow shows the push while it acts):",
+                  "", f"![push from {first:g}°]({Path(summary['video']).name})", ""]
+    lines += ["## All pushes", "", f"![COG paths]({Path(summary['overview']).name})", ""]
+    for p in summary["pushes"]:
+        name = Path(p["figure"]).name
+        lines += [f"## Push from {p['direction_deg']:g}°", "",
+                  f"![push from {p['direction_deg']:g}°]({name})", ""]
+    return "\n".join(lines)
+
+
+def _plot_all(outcomes: Sequence[PushOutcome], settings: DemoSettings, push_start: float,
+              out_dir: Path) -> Path:
+    for o in outcomes:
+        title = f"push from {o.direction_deg:g}°, ΔV {settings.dv:g} m/s for {settings.push_duration:g} s"
+        plot = PushPlot(title, push_start, push_start + settings.push_duration, o.polygon)
+        o.figure = plot_push(o.result.log, plot, out_dir / f"{_file_stem(o.direction_deg)}.png")
+    polygon = outcomes[0].polygon if outcomes else None
+    labels = [f"{o.direction_deg:g}°" for o in outcomes]
+    return plot_overview([o.result.log for o in outcomes], labels, polygon, out_dir / "overview.png")
+
+
+# --- entry point -------------------------------------------------------------------------------
+def run_demo(robot: str = "g1", tasks: str = "default", out_dir: Path = Path("out/demo"), video: bool = True,
+             progress: bool = True, directions: Sequence[float] | None = None, duration: float | None = None,
+             variant: str = "full") -> dict[str, Any]:
+    """Push the standing robot from each direction of the task file's `[demo]` table; write the report.
+
+    `directions` overrides the table's directions and `duration` the trial length (both for quick runs).
+    Returns a JSON-serialisable summary: `out_dir`, `report`, `pushes` (one dict per push), `overview`,
+    `video` (the GIF's path or None), `settings`, `wall_s`.
+    """
+    start = time.perf_counter()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    robot_spec, task_config = load_robot(robot), load_tasks(tasks)
+    settings = load_demo_settings(task_config)
+    angles = tuple(float(a) for a in (settings.directions if directions is None else directions))
+    push_start = task_config.trial.settle
+
+    outcomes: list[PushOutcome] = []
+    pushes: list[dict[str, Any]] = []
+    for i, angle in enumerate(angles):
+        push = PushRequest(settings.push_body, angle, settings.dv, settings.push_duration)
+        spec = TrialSpec(robot=robot, tasks=tasks, variant=variant, gait="stand", push=push, duration=duration)
+        recorder = FrameRecorder(settings, angle) if video and i == 0 else None
+        outcome = _run_push(spec, robot_spec, task_config, recorder)
+        if recorder is not None and recorder.frames:
+            outcome.video = recorder.write_gif(out_dir / f"{_file_stem(angle)}.gif")
+        outcomes.append(outcome)
+        pushes.append(_push_summary(outcome, settings, push_start))
+        if progress:
+            print(_progress_line(i + 1, len(angles), pushes[-1]), file=sys.stderr, flush=True)
+
+    overview = _plot_all(outcomes, settings, push_start, out_dir)
+    for summary_push, outcome in zip(pushes, outcomes, strict=True):
+        summary_push["figure"] = str(outcome.figure)
+    report_path = out_dir / "report.md"
+    summary: dict[str, Any] = {
+        "out_dir": str(out_dir),
+        "report": str(report_path),
+        "robot": robot,
+        "tasks": str(task_config.path),
+        "variant": variant,
+        "settings": {"dv_mps": settings.dv, "directions_deg": list(angles),
+                     "push_duration_s": settings.push_duration, "push_body": settings.push_body,
+                     "push_start_s": push_start,
+                     "trial_duration_s": duration if duration is not None
+                     else push_start + settings.push_duration + task_config.trial.recovery_window},
+        "pushes": pushes,
+        "overview": str(overview),
+        "video": next((str(o.video) for o in outcomes if o.video is not None), None),
+    }
+    summary["wall_s"] = round(time.perf_counter() - start, 2)
+    report_path.write_text(_report_text(summary), encoding="utf-8")
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    if progress:
+        print(f"demo: {len(angles)} pushes in {summary['wall_s']:.1f} s, report {report_path}", file=sys.stderr,
+              flush=True)
+    return summary
