@@ -60,7 +60,10 @@ def test_nan_and_stale_input_give_safe_commands_and_are_counted(g1, tasks):
     _assert_within_limits(g1, cmd)
     cmd = ctrl.step(dataclasses.replace(good, t=good.t + 0.002, imu_quat=np.full(4, np.inf)))
     assert cmd.safe_fallback and ctrl.stats.invalid_inputs == 2
-    assert ctrl.stats.ticks == 9
+    cmd = ctrl.step(dataclasses.replace(good, t=good.t + 0.004, imu_quat=np.zeros(4)))  # finite, not a rotation
+    assert cmd.safe_fallback and ctrl.stats.invalid_inputs == 3
+    _assert_within_limits(g1, cmd)
+    assert ctrl.stats.ticks == 10
 
 
 def test_failed_qp_gives_safe_command_within_limits(g1, tasks):

@@ -8,6 +8,7 @@ feed-forward torque), the event is counted in `stats` and logged.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -51,13 +52,15 @@ def clip_command(robot: RobotSpec, q: np.ndarray, dq: np.ndarray, tau: np.ndarra
 
     A non-finite entry (never expected here) becomes the nominal posture, zero velocity, zero torque.
     """
-    if not np.isfinite(q.sum() + dq.sum() + tau.sum()):
+    if not math.isfinite(q.sum() + dq.sum() + tau.sum()):
         q = np.where(np.isfinite(q), q, robot.q_standing)
         dq = np.where(np.isfinite(dq), dq, 0.0)
         tau = np.where(np.isfinite(tau), tau, 0.0)
         safe = True
-    return JointCommand(np.clip(q, robot.q_min, robot.q_max), np.clip(dq, -robot.v_max, robot.v_max),
-                        np.clip(tau, -robot.tau_max, robot.tau_max), robot.kp, robot.kd, safe_fallback=safe)
+    return JointCommand(np.minimum(np.maximum(q, robot.q_min), robot.q_max),
+                        np.minimum(np.maximum(dq, -robot.v_max), robot.v_max),
+                        np.minimum(np.maximum(tau, -robot.tau_max), robot.tau_max), robot.kp, robot.kd,
+                        safe_fallback=safe)
 
 
 class JointPDController:
@@ -130,7 +133,11 @@ class PushRecoveryController:
             return self._safe(state, "stale sensor data (time did not advance)")
         self._last_t = state.t
 
-        est = self.estimator.update(state)
+        try:
+            est = self.estimator.update(state)
+        except ValueError as exc:
+            self.stats.invalid_inputs += 1
+            return self._safe(state, f"invalid sensor data: {exc}")
         terms = self.terms.compute(est.q, est.v)
         if not self._targets_set:
             self._set_targets(est, terms.orientations[self.robot.base_link].rotation)

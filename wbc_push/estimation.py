@@ -17,9 +17,19 @@ from wbc_push.types import RobotState
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
-def quat_wxyz_to_matrix(quat: np.ndarray) -> np.ndarray:
+def quat_multiply(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
+    """Hamilton product a ⊗ b of (w, x, y, z) quaternions."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+
+
+def quat_wxyz_to_matrix(quat: np.ndarray | tuple[float, ...]) -> np.ndarray:
     """Rotation matrix of a (w, x, y, z) quaternion (normalised first)."""
-    w, x, y, z = (np.asarray(quat, float) / np.sqrt(np.dot(quat, quat))).tolist()
+    w, x, y, z = (float(c) for c in quat)
+    norm = (w * w + x * x + y * y + z * z) ** 0.5
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
@@ -58,6 +68,8 @@ class LegKinematicsEstimator:
             raise ValueError(f"{robot.path}: sensors.imu_link '{robot.imu_link}' must be rigidly attached to "
                              f"the base '{robot.base_link}'")
         self.imu_in_base = (base.placement.inverse() * imu.placement).rotation
+        qib = pin.Quaternion(self.imu_in_base)
+        self._base_in_imu = (qib.w, -qib.x, -qib.y, -qib.z)  # (w, x, y, z) of the inverse rotation
         self.stance = tuple(f.name for f in robot.feet)  # both feet, always, in this estimator
         self._stance_ids = [self.model.getFrameId(f.sole_frame) for f in robot.feet]
         self.anchors: np.ndarray | None = None  # world sole positions, one row per stance foot
@@ -66,11 +78,15 @@ class LegKinematicsEstimator:
         self.anchors = None
 
     def update(self, state: RobotState) -> EstimatedState:
-        R = quat_wxyz_to_matrix(state.imu_quat) @ self.imu_in_base.T
+        w, x, y, z = quat_multiply(tuple(state.imu_quat.tolist()), self._base_in_imu)
+        norm = (w * w + x * x + y * y + z * z) ** 0.5
+        if not norm > 0.5:
+            raise ValueError(f"IMU quaternion {state.imu_quat} is not a rotation")
+        R = quat_wxyz_to_matrix((w, x, y, z))
         model, data = self.model, self.data
         q = np.empty(model.nq)
         q[:3] = 0.0
-        q[3:7] = pin.Quaternion(R).coeffs()
+        q[3:7] = (x / norm, y / norm, z / norm, w / norm)  # Pinocchio stores (x, y, z, w)
         q[7:] = state.q
         v = np.empty(model.nv)
         v[:3] = 0.0

@@ -5,6 +5,7 @@ Quaternions are (w, x, y, z) at every public boundary (MuJoCo and Unitree order)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,7 +35,7 @@ class RobotState:
             + self.imu_gyro.sum() + self.imu_acc.sum()
         if self.foot_wrenches is not None:
             total += self.foot_wrenches.sum()
-        return bool(np.isfinite(total))
+        return math.isfinite(total)
 
 
 @dataclass(frozen=True)

@@ -211,26 +211,23 @@ class WholeBodyQP:
         lb[BASE_DOFS:nv], ub[BASE_DOFS:nv] = self.joint_acceleration_bounds(terms.q[7:], terms.v[BASE_DOFS:])
         return QpProblem(H, g, A, b, C, lower, upper, lb, ub)
 
-    def torques(self, terms: ModelTerms, stance: tuple[str, ...], x: np.ndarray) -> np.ndarray:
-        nv = self.nv
-        a, f = x[:nv], x[nv:]
-        tau = terms.mass_matrix[BASE_DOFS:] @ a + terms.nonlinear[BASE_DOFS:]
-        for i, s in enumerate(stance):
-            J = terms.contacts[self.feet[s].sole_frame].jacobian
-            tau -= J[:, BASE_DOFS:].T @ f[WRENCH * i: WRENCH * (i + 1)]
-        return tau
+    def torques(self, terms: ModelTerms, x: np.ndarray, problem: QpProblem) -> np.ndarray:
+        """τ = M_a a + h_a − J_aᵀ f: the problem's torque rows times x, plus h_a."""
+        return problem.C[: self.n_joints] @ x + terms.nonlinear[BASE_DOFS:]
 
-    def check(self, problem: QpProblem, x: np.ndarray, tau: np.ndarray, stance: tuple[str, ...],
-              tol: float = 1e-4) -> str | None:
-        """Why the solver's x must not reach the motors, or None: non-finite, torque or contact limits broken."""
-        if not np.isfinite(x.sum() + tau.sum()):
+    def check(self, problem: QpProblem, x: np.ndarray, tol: float = 1e-4) -> str | None:
+        """Why the solver's x must not reach the motors, or None: non-finite, torque or contact rows broken.
+
+        The torque rows come first in C, so one product checks torque limits, friction, CoP and f_z ≥ f_min.
+        """
+        Cx = problem.C @ x
+        if not np.isfinite(Cx.sum()):
             return "non-finite solution"
-        if np.any(np.abs(tau) > self.tau_limit * (1.0 + tol) + tol):
-            return "torque limit violated"
-        for i, s in enumerate(stance):
-            W, w = self.contact_rows[s]
-            if np.any(W @ x[self.nv + WRENCH * i: self.nv + WRENCH * (i + 1)] > w + tol * (1.0 + np.abs(w))):
-                return f"{s} contact wrench outside its cone"
+        if np.any(Cx > problem.upper + tol * (1.0 + np.abs(problem.upper))) or \
+                np.any(Cx < problem.lower - tol * (1.0 + np.abs(problem.lower))):
+            rows = np.flatnonzero((Cx > problem.upper + tol) | (Cx < problem.lower - tol))
+            kind = "torque limit" if rows.size and rows[0] < self.n_joints else "contact wrench cone"
+            return f"{kind} violated"
         return None
 
     def solve(self, terms: ModelTerms, stance: tuple[str, ...]) -> WbcSolution:
@@ -242,11 +239,11 @@ class WholeBodyQP:
             return WbcSolution(False, result.status, None, None, build_time_s=build_time,
                                solve_time_s=result.solve_time_s)
         x = result.x
-        tau = self.torques(terms, stance, x)
-        violation = self.check(problem, x, tau, stance)
+        violation = self.check(problem, x)
         if violation is not None:
             self.solver.reset()
             return WbcSolution(False, violation, None, None, build_time_s=build_time,
                                solve_time_s=result.solve_time_s)
+        tau = self.torques(terms, x, problem)
         wrenches = {s: x[self.nv + WRENCH * i: self.nv + WRENCH * (i + 1)].copy() for i, s in enumerate(stance)}
         return WbcSolution(True, result.status, x[: self.nv].copy(), tau, wrenches, build_time, result.solve_time_s)

@@ -14,6 +14,8 @@ import proxsuite
 import qpsolvers
 
 INFINITY = 1e20
+_SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+_STATUS_NAMES = {status: name for name, status in proxsuite.proxqp.QPSolverOutput.__members__.items()}
 
 
 @dataclass(frozen=True)
@@ -67,12 +69,13 @@ class ProxsuiteSolver:
             self._qp.update(p.H, p.g, p.A, p.b, p.C, p.lower, p.upper, p.lb, p.ub, update_preconditioner=False)
         self._qp.solve()
         elapsed = time.perf_counter() - start
-        info = self._qp.results.info
-        ok = info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
-        x = self._qp.results.x.copy()
+        results = self._qp.results
+        status = results.info.status
+        ok = status == _SOLVED
         if not ok:
             self.reset()  # never warm-start from a failed iterate
-        return QpResult(x if ok else None, ok, str(info.status).split(".")[-1], elapsed, int(info.iter))
+        return QpResult(results.x.copy() if ok else None, ok, _STATUS_NAMES.get(status, str(status)), elapsed,
+                        results.info.iter)
 
 
 class QpsolversSolver:
