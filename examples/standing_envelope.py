@@ -26,9 +26,11 @@ def envelope_cell(args: tuple[str, float, float, float]) -> dict:
         return result.recovered
 
     found = bisect_threshold(recovered, 0.0, 1.2, tolerance)
+    # A bound of 0 means the COG had already left the support polygon when the push began (the robot was
+    # falling without any push): the fraction is undefined, not zero.
+    fraction = round(found.threshold / bound["dv0"], 3) if bound["dv0"] > 0 else None
     return {"variant": variant, "direction_deg": direction, "dv_max_mps": round(found.threshold, 4),
-            "bound_dv0_mps": round(bound["dv0"], 4), "fraction_of_bound_0": round(found.threshold / bound["dv0"], 3),
-            "trials": found.trials}
+            "bound_dv0_mps": round(bound["dv0"], 4), "fraction_of_bound_0": fraction, "trials": found.trials}
 
 
 def main() -> int:
@@ -47,7 +49,7 @@ def main() -> int:
         for row in pool.map(envelope_cell, cells):
             rows.append(row)
             print(f"{row['variant']:>5} {row['direction_deg']:6.1f}°  dv_max {row['dv_max_mps']:.3f}  "
-                  f"bound {row['bound_dv0_mps']:.3f}  fraction {row['fraction_of_bound_0']:.2f}", file=sys.stderr)
+                  f"bound {row['bound_dv0_mps']:.3f}  fraction {row['fraction_of_bound_0']}", file=sys.stderr)
     if args.json:
         print(json.dumps(rows))
     return 0

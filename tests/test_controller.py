@@ -91,3 +91,20 @@ def test_recovers_from_a_moderate_push(g1, tasks, direction):
     assert not result.fell
     assert result.qp_failures == 0
     assert result.bound_dv0_mps == pytest.approx(0.33, abs=0.03)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("direction", [0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0])
+def test_standing_envelope_reaches_70_percent_of_the_zero_step_bound(g1, tasks, direction):
+    probe = run_trial(TrialSpec(push=PushRequest("pelvis", direction, 0.01, 0.1), duration=1.2), g1, tasks)
+    bound = probe.bound_dv0_mps
+    assert bound > 0.2
+    result = run_trial(TrialSpec(push=PushRequest("pelvis", direction, 0.7 * bound, 0.1)), g1, tasks)
+    assert result.recovered, f"fell at {0.7 * bound:.3f} m/s toward {direction}°"
+
+
+@pytest.mark.slow
+def test_stands_30_seconds_without_drift(g1, tasks):
+    result = run_trial(TrialSpec(duration=30.0), g1, tasks)
+    assert not result.fell and result.qp_failures == 0
+    assert result.max_pelvis_drift_m < 0.01

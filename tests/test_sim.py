@@ -93,3 +93,9 @@ def test_pd_alone_falls_and_fall_test_sees_it(g1, tasks):
         sim.apply(hold)
         sim.step()
     assert sim.fallen(tasks.trial)
+
+
+def test_control_rate_must_divide_the_physics_rate(g1, tasks):
+    assert Simulation(g1, tasks.sim, control_rate_hz=200.0).substeps == 5  # the paper's 5 ms
+    with pytest.raises(ValueError, match="300"):
+        Simulation(g1, tasks.sim, control_rate_hz=300.0)

@@ -32,7 +32,11 @@ class Simulation:
         self.model, self.index = build_world(robot, sim, ankle_ft=self.has_ft)
         self.data = mujoco.MjData(self.model)
         rate = control_rate_hz or robot.control_rate_hz
-        self.substeps = max(1, round(1.0 / (rate * self.model.opt.timestep)))
+        ratio = 1.0 / (rate * self.model.opt.timestep)
+        self.substeps = round(ratio)
+        if self.substeps < 1 or abs(ratio - self.substeps) > 1e-6:
+            raise ValueError(f"control rate {rate} Hz is not an integer divisor of the physics rate "
+                             f"{1.0 / self.model.opt.timestep:.0f} Hz (sim.timestep_s in the task file)")
         self.control_period = self.substeps * self.model.opt.timestep
         self.pushes: list[PushSpec] = []
         self._push_body = {}
