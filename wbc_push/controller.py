@@ -14,12 +14,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from wbc_push.estimation import EstimatedState, LegKinematicsEstimator, yaw_rotation
+from wbc_push.estimation import EstimatedState, StateEstimator, yaw_rotation
 from wbc_push.robot import RobotSpec
 from wbc_push.taskfile import TaskConfig
 from wbc_push.types import JointCommand, RobotState
 from wbc_push.wbc.qp import WbcSolution, WholeBodyQP
-from wbc_push.wbc.terms import ModelTermsComputer
 
 log = logging.getLogger("wbc_push.controller")
 
@@ -87,9 +86,10 @@ class PushRecoveryController:
         self.robot, self.tasks = robot, tasks
         self.control_period = control_period or 1.0 / robot.control_rate_hz
         self.model = robot.model
-        self.estimator = LegKinematicsEstimator(robot)
         self.qp = WholeBodyQP(robot, tasks.wbc)
-        self.terms = ModelTermsComputer(self.model, self.qp.contact_frames, self.qp.orientation_frames)
+        self.planned_stance = tuple(f.name for f in robot.feet)
+        self.estimator = StateEstimator(robot, tasks.estimation, self.control_period, self.qp.contact_frames,
+                                        self.qp.orientation_frames)
         self.reset()
 
     def reset(self) -> None:
@@ -138,10 +138,13 @@ class PushRecoveryController:
         except ValueError as exc:
             self.stats.invalid_inputs += 1
             return self._safe(state, f"invalid sensor data: {exc}")
-        terms = self.terms.compute(est.q, est.v)
+        terms = est.terms
+        self.qp.com.set_measurement(est.com, est.com_velocity)
         if not self._targets_set:
             self._set_targets(est, terms.orientations[self.robot.base_link].rotation)
-        solution = self.qp.solve(terms, est.stance)
+        # The QP keeps the planned contacts (both feet while standing); the estimator's detected contacts
+        # only decide which feet anchor the kinematics.
+        solution = self.qp.solve(terms, self.planned_stance)
         self.stats.last_status = solution.status
         if not solution.ok:
             self.stats.qp_failures += 1
@@ -152,7 +155,7 @@ class PushRecoveryController:
             q_next = state.q + state.dq * dt + 0.5 * a * dt * dt
             command = clip_command(self.robot, q_next, state.dq + a * dt, solution.tau, safe=False)
             self._last_tau = command.tau
-        self.last_info = TickInfo(est, solution, terms.com, terms.com_velocity, time.perf_counter() - start)
+        self.last_info = TickInfo(est, solution, est.com, est.com_velocity, time.perf_counter() - start)
         return command
 
 

@@ -1,7 +1,13 @@
-"""Floating-base state estimation from what a real humanoid reports (no simulator truth).
+"""State estimation from what a real humanoid reports (no simulator truth): paper §II.A, eqs. (1)-(4).
 
-`LegKinematicsEstimator`: base orientation and angular velocity from the IMU; base position and linear
-velocity from leg kinematics, anchored at the feet, which stay where they were first seen (double support).
+`StateEstimator` runs once per tick:
+1. floating-base orientation and angular velocity from the IMU;
+2. base position and linear velocity from leg kinematics, anchored at the feet in contact;
+3. the model terms (Pinocchio) at that state, shared with the whole-body QP;
+4. foot wrenches: from ankle F/T sensors when the robot has them, otherwise estimated from the measured
+   joint torques through the contact Jacobians and the model's dynamics (`JointTorqueWrenchObserver`);
+5. contact per foot from the wrenches, with hysteresis;
+6. the ZMP from the foot wrenches, eq. (4) in 2-D, and the COG state from `CogKalmanFilter`, eqs. (2)-(3).
 """
 
 from __future__ import annotations
@@ -10,9 +16,14 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from filterpy.kalman import KalmanFilter
 
 from wbc_push.robot import RobotSpec
+from wbc_push.taskfile import EstimationConfig
 from wbc_push.types import RobotState
+from wbc_push.wbc.terms import ModelTerms, ModelTermsComputer
+
+GRAVITY = 9.81
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -44,22 +55,182 @@ def yaw_rotation(rotation: np.ndarray) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def zmp_from_foot_wrenches(sole_positions: np.ndarray, sole_rotations: np.ndarray, wrenches: np.ndarray,
+                           min_normal_force: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """ZMP on flat ground from foot wrenches, eq. (4) generalised to both horizontal axes.
+
+    Each foot i has its sole frame at p_i with rotation R_i and a ground wrench (f_i, m_i) in that frame,
+    the moment taken about p_i. With F_i = R_i f_i and M_i = R_i m_i in the world, the CoP of foot i is
+    p_i + (−M_iy, M_ix) / F_iz and the ZMP is Σ_i CoP_i F_iz / Σ_i F_iz (eq. (4): x_L + x_LCOP, etc.).
+    Returns (zmp_xy, total ground force in the world); the ZMP is NaN when Σ F_z < min_normal_force.
+    """
+    forces = np.einsum("kij,kj->ki", sole_rotations, wrenches[:, :3])
+    moments = np.einsum("kij,kj->ki", sole_rotations, wrenches[:, 3:])
+    fz = forces[:, 2]
+    total = forces.sum(axis=0)
+    if total[2] < min_normal_force:
+        return np.full(2, np.nan), total
+    numerator = (sole_positions[:, :2] * fz[:, None]).sum(axis=0) + np.array([-moments[:, 1].sum(),
+                                                                               moments[:, 0].sum()])
+    return numerator / total[2], total
+
+
+class JointTorqueWrenchObserver:
+    """Foot wrenches from measured joint torques, for robots without ankle F/T sensors (the G1).
+
+    The actuated rows of the whole-body dynamics, M_a(q) v̇ + h_a(q, v) = τ + Σ_i J_{i,a}ᵀ f_i, with v̇ by
+    finite differences over one tick, give J_aᵀ f = M_a v̇ + h_a − τ_measured. Only the actuated rows are
+    used: a force on the floating base (a push on the pelvis) does not enter them, so it does not leak into
+    the foot wrenches, and each leg's six joints see only their own foot (a square, well-conditioned block
+    away from a stretched knee). Solved by damped least squares, then low-pass filtered (first order,
+    cut-off from the task file). Wrenches are in each sole frame, moments about its origin.
+    """
+
+    def __init__(self, n_joints: int, period: float, cutoff_hz: float, damping: float) -> None:
+        self.n_joints, self.period, self.damping = n_joints, period, damping
+        self.alpha = 1.0 - np.exp(-2.0 * np.pi * cutoff_hz * period)
+        self._v_prev: np.ndarray | None = None
+        self._wrenches: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self._v_prev, self._wrenches = None, None
+
+    def update(self, terms: ModelTerms, tau_measured: np.ndarray, jacobians: list[np.ndarray]) -> np.ndarray:
+        n = self.n_joints
+        v = terms.v
+        generalised = terms.nonlinear[-n:] - tau_measured
+        if self._v_prev is not None:
+            generalised += terms.mass_matrix[-n:] @ ((v - self._v_prev) / self.period)
+        self._v_prev = v.copy()
+        J = np.vstack([jac[:, -n:] for jac in jacobians])
+        JJt = J @ J.T
+        JJt[np.diag_indices_from(JJt)] += self.damping
+        raw = np.linalg.solve(JJt, J @ generalised).reshape(len(jacobians), 6)
+        if self._wrenches is None:
+            self._wrenches = raw
+        else:
+            self._wrenches = self._wrenches + self.alpha * (raw - self._wrenches)
+        return self._wrenches.copy()
+
+
+def ground_wrench_from_ankle_ft(measured: np.ndarray, foot_mass: float, foot_com: np.ndarray,
+                                sole_rotation: np.ndarray) -> np.ndarray:
+    """Ground wrench on a foot from its ankle F/T reading (the load the foot passes up to the leg).
+
+    The foot is taken at rest: ground + leg + gravity wrenches sum to zero, so the ground wrench is the
+    reading minus the foot's own weight (force m g down at the foot's COG `foot_com`, sole frame).
+    """
+    weight = sole_rotation.T @ np.array([0.0, 0.0, -foot_mass * GRAVITY])
+    return np.concatenate([measured[:3] - weight, measured[3:] - np.cross(foot_com, weight)])
+
+
+class CogKalmanFilter:
+    """COG and ZMP per horizontal axis from the LIPM, eqs. (1)-(3), on `filterpy.kalman.KalmanFilter`.
+
+    Per axis the state is (x_COG, ẋ_COG, x_ZMP) and the discrete model (2) with ω² = g / z0 is
+
+        [x, ẋ, p]_{t+1} = [[1, T, 0], [ω²T, 1, −ω²T], [0, 0, 1]] [x, ẋ, p]_t + [0, 0, T]ᵀ u_t,
+
+    u_t = ṗ_t the ZMP velocity (a virtual input, here the measured ZMP's finite difference). The sensor
+    model (3) observes (x_COG from kinematics, x_ZMP from the foot wrenches, ẍ_COG from the IMU) as
+    H = [[1, 0, 0], [0, 0, 1], [ω², 0, −ω²]]. Both axes run in one 6-state filter, block-diagonal, so the
+    axes stay independent; Q and R are the per-axis 3x3 covariances of the task file (paper Table I).
+    """
+
+    def __init__(self, period: float, cog_height: float, process_cov: np.ndarray, sensor_cov: np.ndarray,
+                 gravity: float = GRAVITY) -> None:
+        self.period = period
+        self.omega2 = gravity / cog_height
+        T, w2 = period, self.omega2
+        F_axis = np.array([[1.0, T, 0.0], [w2 * T, 1.0, -w2 * T], [0.0, 0.0, 1.0]])
+        B_axis = np.array([[0.0], [0.0], [T]])
+        H_axis = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [w2, 0.0, -w2]])
+        self.kf = KalmanFilter(dim_x=6, dim_z=6, dim_u=2)
+        self.kf.F = np.kron(np.eye(2), F_axis)
+        self.kf.B = np.kron(np.eye(2), B_axis)
+        self.kf.H = np.kron(np.eye(2), H_axis)
+        self.kf.Q = np.kron(np.eye(2), process_cov)
+        self.kf.R = np.kron(np.eye(2), sensor_cov)
+        self.initialised = False
+
+    def reset(self) -> None:
+        self.initialised = False
+
+    def update(self, com_xy: np.ndarray, zmp_xy: np.ndarray, com_acc_xy: np.ndarray,
+               zmp_rate_xy: np.ndarray) -> np.ndarray:
+        """One predict/update; returns the state as a (2, 3) array: rows x, y; columns COG, COG rate, ZMP."""
+        z = np.array([com_xy[0], zmp_xy[0], com_acc_xy[0], com_xy[1], zmp_xy[1], com_acc_xy[1]])
+        if not self.initialised:
+            self.kf.x = np.array([[com_xy[0]], [0.0], [zmp_xy[0]], [com_xy[1]], [0.0], [zmp_xy[1]]])
+            self.kf.P = self.kf.R[[0, 0, 1, 3, 3, 4], [0, 0, 1, 3, 3, 4]] * np.eye(6)
+            self.initialised = True
+        else:
+            self.kf.predict(u=zmp_rate_xy.reshape(2, 1))
+            self.kf.update(z)
+        return self.kf.x.reshape(2, 3).copy()
+
+
+class ContactDetector:
+    """Foot contact from the normal force, with hysteresis: on above `on_force`, off below `off_force`."""
+
+    def __init__(self, feet: tuple[str, ...], on_force: float, off_force: float) -> None:
+        if not off_force < on_force:
+            raise ValueError(f"contact hysteresis needs off < on, got {off_force} >= {on_force}")
+        self.feet, self.on_force, self.off_force = feet, on_force, off_force
+        self.reset()
+
+    def reset(self) -> None:
+        self.in_contact = dict.fromkeys(self.feet, True)  # standing on both feet at start
+
+    def update(self, normal_forces: dict[str, float]) -> tuple[str, ...]:
+        for foot, fz in normal_forces.items():
+            if self.in_contact[foot] and fz < self.off_force:
+                self.in_contact[foot] = False
+            elif not self.in_contact[foot] and fz > self.on_force:
+                self.in_contact[foot] = True
+        return tuple(f for f in self.feet if self.in_contact[f])
+
+
 @dataclass(frozen=True)
 class EstimatedState:
-    """Pinocchio configuration q (x, y, z, qx, qy, qz, qw, joints) and velocity v of the robot."""
+    """The robot's state as the controller believes it, from sensors only.
+
+    q, v: Pinocchio configuration (x, y, z, qx, qy, qz, qw, joints) and velocity. `foot_wrenches` are the
+    ground wrenches in each sole frame (left, right); `grf` their world sum; `zmp_measured` eq. (4);
+    `cog` the Kalman filter's (2, 3) state (rows x, y; columns COG, COG rate, ZMP).
+    """
 
     t: float
     q: np.ndarray
     v: np.ndarray
     stance: tuple[str, ...]
     sole_positions: dict[str, np.ndarray]
+    terms: ModelTerms
+    foot_wrenches: np.ndarray
+    grf: np.ndarray
+    zmp_measured: np.ndarray
+    cog: np.ndarray
+
+    @property
+    def com(self) -> np.ndarray:
+        """Kalman COG in x, y; kinematic COG height."""
+        return np.array([self.cog[0, 0], self.cog[1, 0], self.terms.com[2]])
+
+    @property
+    def com_velocity(self) -> np.ndarray:
+        return np.array([self.cog[0, 1], self.cog[1, 1], self.terms.com_velocity[2]])
+
+    @property
+    def zmp(self) -> np.ndarray:
+        return self.cog[:, 2].copy()
 
 
-class LegKinematicsEstimator:
-    """Base pose and twist from IMU + joint encoders, with both feet assumed fixed on flat ground."""
+class StateEstimator:
+    """The whole estimation chain of one tick (see the module docstring). Reads sensors only."""
 
-    def __init__(self, robot: RobotSpec) -> None:
-        self.robot = robot
+    def __init__(self, robot: RobotSpec, config: EstimationConfig, period: float,
+                 contact_frames: tuple[str, ...], orientation_frames: tuple[str, ...]) -> None:
+        self.robot, self.config, self.period = robot, config, period
         self.model = robot.model
         self.data = self.model.createData()
         imu = self.model.frames[self.model.getFrameId(robot.imu_link)]
@@ -70,35 +241,83 @@ class LegKinematicsEstimator:
         self.imu_in_base = (base.placement.inverse() * imu.placement).rotation
         qib = pin.Quaternion(self.imu_in_base)
         self._base_in_imu = (qib.w, -qib.x, -qib.y, -qib.z)  # (w, x, y, z) of the inverse rotation
-        self.stance = tuple(f.name for f in robot.feet)  # both feet, always, in this estimator
-        self._stance_ids = [self.model.getFrameId(f.sole_frame) for f in robot.feet]
-        self.anchors: np.ndarray | None = None  # world sole positions, one row per stance foot
+        self.feet = tuple(f.name for f in robot.feet)
+        self._sole_ids = [self.model.getFrameId(f.sole_frame) for f in robot.feet]
+        self._sole_frames = tuple(f.sole_frame for f in robot.feet)
+        frames = tuple(dict.fromkeys((*self._sole_frames, *contact_frames)))
+        self.terms_computer = ModelTermsComputer(self.model, frames, orientation_frames)
+        weight = robot.total_mass * GRAVITY
+        self.contacts = ContactDetector(self.feet, config.contact_on_fraction * weight,
+                                        config.contact_off_fraction * weight)
+        self.observer = JointTorqueWrenchObserver(robot.n_joints, period, config.wrench_cutoff_hz,
+                                                  config.wrench_damping)
+        self.kalman = CogKalmanFilter(period, robot.nominal_cog_height, config.process_cov, config.sensor_cov)
+        self._foot_inertia = []
+        for foot in robot.feet:
+            frame = self.model.frames[self.model.getFrameId(foot.link)]
+            inertia = self.model.inertias[frame.parentJoint]
+            sole_in_joint = frame.placement * pin.SE3(np.eye(3), foot.sole_offset)
+            self._foot_inertia.append((inertia.mass, sole_in_joint.actInv(inertia.lever)))
+        self.reset()
 
     def reset(self) -> None:
-        self.anchors = None
+        self.anchors: np.ndarray | None = None  # world sole positions, one row per foot
+        self.stance = self.feet
+        self.contacts.reset()
+        self.observer.reset()
+        self.kalman.reset()
+        self._zmp_prev: np.ndarray | None = None
 
-    def update(self, state: RobotState) -> EstimatedState:
-        w, x, y, z = quat_multiply(tuple(state.imu_quat.tolist()), self._base_in_imu)
+    def _base_rotation(self, imu_quat: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float, float]]:
+        w, x, y, z = quat_multiply(tuple(imu_quat.tolist()), self._base_in_imu)
         norm = (w * w + x * x + y * y + z * z) ** 0.5
         if not norm > 0.5:
-            raise ValueError(f"IMU quaternion {state.imu_quat} is not a rotation")
-        R = quat_wxyz_to_matrix((w, x, y, z))
+            raise ValueError(f"IMU quaternion {imu_quat} is not a rotation")
+        return quat_wxyz_to_matrix((w, x, y, z)), (x / norm, y / norm, z / norm, w / norm)
+
+    def update(self, state: RobotState) -> EstimatedState:
+        R, quat_xyzw = self._base_rotation(state.imu_quat)
         model, data = self.model, self.data
         q = np.empty(model.nq)
         q[:3] = 0.0
-        q[3:7] = (x / norm, y / norm, z / norm, w / norm)  # Pinocchio stores (x, y, z, w)
+        q[3:7] = quat_xyzw  # Pinocchio stores (x, y, z, w)
         q[7:] = state.q
         v = np.empty(model.nv)
         v[:3] = 0.0
         v[3:6] = self.imu_in_base @ state.imu_gyro
         v[6:] = state.dq
         pin.forwardKinematics(model, data, q, v)
-        stance = self.stance
-        relative = np.array([pin.updateFramePlacement(model, data, fid).translation for fid in self._stance_ids])
-        velocity = np.array([pin.getFrameVelocity(model, data, fid, LWA).linear for fid in self._stance_ids])
+        relative = np.array([pin.updateFramePlacement(model, data, fid).translation for fid in self._sole_ids])
+        velocity = np.array([pin.getFrameVelocity(model, data, fid, LWA).linear for fid in self._sole_ids])
         if self.anchors is None:
             self.anchors = relative - [0.0, 0.0, relative[:, 2].mean()]
-        n = len(stance)
-        q[:3] = (self.anchors - relative).sum(axis=0) / n
-        v[:3] = R.T @ velocity.sum(axis=0) / -n
-        return EstimatedState(state.t, q, v, stance, dict(zip(stance, self.anchors.copy(), strict=True)))
+        stance_rows = [i for i, f in enumerate(self.feet) if f in self.stance]
+        n = len(stance_rows)
+        q[:3] = (self.anchors[stance_rows] - relative[stance_rows]).sum(axis=0) / n
+        v[:3] = R.T @ velocity[stance_rows].sum(axis=0) / -n
+        terms = self.terms_computer.compute(q, v)
+
+        rotations = np.array([terms.contacts[f].rotation for f in self._sole_frames])
+        positions = np.array([terms.contacts[f].translation for f in self._sole_frames])
+        if self.robot.has_ankle_ft and state.foot_wrenches is not None:
+            wrenches = np.array([ground_wrench_from_ankle_ft(state.foot_wrenches[i], mass, com, rotations[i])
+                                 for i, (mass, com) in enumerate(self._foot_inertia)])
+        else:
+            wrenches = self.observer.update(terms, state.tau,
+                                            [terms.contacts[f].jacobian for f in self._sole_frames])
+        normal = {f: float((rotations[i] @ wrenches[i, :3])[2]) for i, f in enumerate(self.feet)}
+        stance = self.contacts.update(normal)
+        if stance:
+            for i, f in enumerate(self.feet):  # a foot that lands is anchored where it is now
+                if f in stance and f not in self.stance:
+                    self.anchors[i] = positions[i] - [0.0, 0.0, positions[i][2]]
+            self.stance = stance
+        zmp, grf = zmp_from_foot_wrenches(positions, rotations, wrenches)
+        if not np.all(np.isfinite(zmp)):
+            zmp = terms.com[:2].copy()  # in flight the ZMP is undefined; the LIPM's is under the COG
+        zmp_rate = np.zeros(2) if self._zmp_prev is None else (zmp - self._zmp_prev) / self.period
+        self._zmp_prev = zmp
+        com_acc = (R @ (self.imu_in_base @ state.imu_acc))[:2]
+        cog = self.kalman.update(terms.com[:2], zmp, com_acc, zmp_rate)
+        soles = {f: self.anchors[i].copy() for i, f in enumerate(self.feet) if f in self.stance}
+        return EstimatedState(state.t, q, v, self.stance, soles, terms, wrenches, grf, zmp, cog)

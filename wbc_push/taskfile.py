@@ -73,11 +73,24 @@ class TrialConfig:
 
 
 @dataclass(frozen=True)
+class EstimationConfig:
+    """COG Kalman filter covariances (per axis, paper Table I), wrench observer and contact settings."""
+
+    process_cov: np.ndarray       # Q, 3x3 over (x_COG, ẋ_COG, x_ZMP)
+    sensor_cov: np.ndarray        # R, 3x3 over (x_COG, x_ZMP, ẍ_COG) measurements
+    wrench_cutoff_hz: float
+    wrench_damping: float
+    contact_on_fraction: float    # of the robot's weight
+    contact_off_fraction: float
+
+
+@dataclass(frozen=True)
 class TaskConfig:
     path: Path
     wbc: WbcConfig
     sim: SimConfig
     trial: TrialConfig
+    estimation: EstimationConfig
 
 
 def _pd_task(sec: Section, dim: int) -> PDTask:
@@ -145,4 +158,27 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         fall_max_roll=f.number("max_roll_rad", low=0.0),
         fall_max_pitch=f.number("max_pitch_rad", low=0.0),
     )
-    return TaskConfig(path, wbc, sim, trial)
+    e = root.section("estimation")
+    kalman = e.section("kalman")
+    covariances = {}
+    for key in ("Q", "R"):
+        cov = kalman.array(key, (3, 3))
+        if not np.allclose(cov, cov.T) or np.min(np.linalg.eigvalsh(cov)) < -1e-12:
+            raise ConfigError(path, f"estimation.kalman.{key}", "a symmetric positive semi-definite 3x3 matrix",
+                              cov.tolist())
+        covariances[key] = cov
+    if np.min(np.linalg.eigvalsh(covariances["R"])) <= 0:
+        raise ConfigError(path, "estimation.kalman.R", "a positive definite 3x3 matrix", covariances["R"].tolist())
+    contact = e.section("contact")
+    on = contact.number("on_fraction_of_weight", low=0.0, high=1.0)
+    off = contact.number("off_fraction_of_weight", low=0.0, high=1.0)
+    if not off < on:
+        raise ConfigError(path, "estimation.contact.off_fraction_of_weight",
+                          f"a number below on_fraction_of_weight ({on})", off)
+    estimation = EstimationConfig(
+        process_cov=covariances["Q"], sensor_cov=covariances["R"],
+        wrench_cutoff_hz=e.number("wrench_cutoff_hz", low=0.1, high=1000.0),
+        wrench_damping=e.number("wrench_damping", low=0.0),
+        contact_on_fraction=on, contact_off_fraction=off,
+    )
+    return TaskConfig(path, wbc, sim, trial, estimation)

@@ -51,9 +51,18 @@ class ComTask(_WeightedTask):
         self.target_velocity = np.zeros(3) if velocity is None else np.asarray(velocity, float)
         self.target_acceleration = np.zeros(3) if acceleration is None else np.asarray(acceleration, float)
 
+    measured: np.ndarray | None = None
+    measured_velocity: np.ndarray | None = None
+
+    def set_measurement(self, com: np.ndarray | None, velocity: np.ndarray | None) -> None:
+        """Feed back an estimated COG (e.g. the Kalman filter's) instead of the kinematic one."""
+        self.measured, self.measured_velocity = com, velocity
+
     def desired_acceleration(self, terms: ModelTerms) -> np.ndarray:
-        return (self.target_acceleration + self.kp * (self.target - terms.com)
-                + self.kd * (self.target_velocity - terms.com_velocity))
+        com = terms.com if self.measured is None else self.measured
+        velocity = terms.com_velocity if self.measured_velocity is None else self.measured_velocity
+        return (self.target_acceleration + self.kp * (self.target - com)
+                + self.kd * (self.target_velocity - velocity))
 
     def rows(self, terms: ModelTerms) -> tuple[np.ndarray, np.ndarray]:
         return terms.com_jacobian, self.desired_acceleration(terms) - terms.com_drift
