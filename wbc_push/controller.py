@@ -14,7 +14,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from wbc_push.cmp import PushMonitor, PushState, cmp_position, cog_moment
 from wbc_push.estimation import EstimatedState, StateEstimator, yaw_rotation
+from wbc_push.regulator import AngularMomentumRegulator, ImpedanceGains, RegulatorOutput
 from wbc_push.robot import RobotSpec
 from wbc_push.taskfile import TaskConfig
 from wbc_push.types import JointCommand, RobotState
@@ -22,7 +24,7 @@ from wbc_push.wbc.qp import WbcSolution, WholeBodyQP
 
 log = logging.getLogger("wbc_push.controller")
 
-VARIANTS = ("full", "pd")
+VARIANTS = ("full", "no-regulator", "pd")
 
 
 @dataclass
@@ -44,6 +46,16 @@ class TickInfo:
     com: np.ndarray | None
     com_velocity: np.ndarray | None
     step_time_s: float
+    cmp: np.ndarray | None = None
+    cog_moment: np.ndarray | None = None
+    push: PushState | None = None
+    regulator: RegulatorOutput | None = None
+
+
+def rotation_roll_pitch(roll: float, pitch: float) -> np.ndarray:
+    """R_y(pitch) R_x(roll)."""
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+    return np.array([[cp, sp * sr, sp * cr], [0.0, cr, -sr], [-sp, cp * sr, cp * cr]])
 
 
 def clip_command(robot: RobotSpec, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, safe: bool) -> JointCommand:
@@ -82,7 +94,8 @@ class JointPDController:
 class PushRecoveryController:
     """Whole-body push-recovery controller (double-support balance in this version)."""
 
-    def __init__(self, robot: RobotSpec, tasks: TaskConfig, control_period: float | None = None) -> None:
+    def __init__(self, robot: RobotSpec, tasks: TaskConfig, control_period: float | None = None,
+                 regulator: bool = True) -> None:
         self.robot, self.tasks = robot, tasks
         self.control_period = control_period or 1.0 / robot.control_rate_hz
         self.model = robot.model
@@ -90,10 +103,21 @@ class PushRecoveryController:
         self.planned_stance = tuple(f.name for f in robot.feet)
         self.estimator = StateEstimator(robot, tasks.estimation, self.control_period, self.qp.contact_frames,
                                         self.qp.orientation_frames)
+        pm = tasks.push_monitor
+        self.push_monitor = PushMonitor(pm.threshold, pm.release_threshold, pm.min_duration)
+        rc = tasks.regulator
+        self.regulator = AngularMomentumRegulator(
+            ImpedanceGains.from_frequency(rc.inertia, rc.natural_frequency_hz, rc.damping_ratio), rc.max_angle
+        ) if regulator else None
+        if self.regulator is None:
+            self.qp.angular_momentum.weight = 0.0  # the regulator is the angular-momentum task's only source
         self.reset()
 
     def reset(self) -> None:
         self.estimator.reset()
+        self.push_monitor.reset()
+        if self.regulator is not None:
+            self.regulator.reset()
         self.qp.solver.reset()
         self.stats = ControllerStats()
         self._last_t: float | None = None
@@ -109,6 +133,7 @@ class PushRecoveryController:
         support = np.mean(centres, axis=0)
         self.qp.com.set_target(support + np.array([0.0, 0.0, self.robot.nominal_cog_height]))
         heading = yaw_rotation(terms_rotation)
+        self._heading = heading
         self.qp.torso.set_target(heading)
         self.qp.pelvis.set_target(heading)
         self.qp.angular_momentum.set_target(np.zeros(3))
@@ -142,6 +167,7 @@ class PushRecoveryController:
         self.qp.com.set_measurement(est.com, est.com_velocity)
         if not self._targets_set:
             self._set_targets(est, terms.orientations[self.robot.base_link].rotation)
+        cmp, moment, push, regulated = self._sense_push(est)
         # The QP keeps the planned contacts (both feet while standing); the estimator's detected contacts
         # only decide which feet anchor the kinematics.
         solution = self.qp.solve(terms, self.planned_stance)
@@ -155,14 +181,39 @@ class PushRecoveryController:
             q_next = state.q + state.dq * dt + 0.5 * a * dt * dt
             command = clip_command(self.robot, q_next, state.dq + a * dt, solution.tau, safe=False)
             self._last_tau = command.tau
-        self.last_info = TickInfo(est, solution, est.com, est.com_velocity, time.perf_counter() - start)
+        self.last_info = TickInfo(est, solution, est.com, est.com_velocity, time.perf_counter() - start,
+                                  cmp, moment, push, regulated)
         return command
+
+    def _sense_push(self, est: EstimatedState) -> tuple[np.ndarray, np.ndarray, PushState, RegulatorOutput | None]:
+        """CMP (5), T_COG (6), the push test (8), and the regulator (7) feeding the QP's targets."""
+        com, zmp = est.com, est.zmp
+        # The horizontal force on the COG is taken from its measured acceleration (m ẍ), so that it holds what
+        # a push adds to the ground reaction; the vertical one is the measured ground reaction.
+        force = np.array([self.robot.total_mass * est.com_acceleration[0],
+                          self.robot.total_mass * est.com_acceleration[1], est.grf[2]])
+        if force[2] > 0.05 * self.robot.total_mass * 9.81:
+            cmp = cmp_position(com, force)
+            moment = cog_moment(com, zmp, force)
+        else:  # no ground reaction (flight): no CMP, no moment
+            cmp, moment = zmp.copy(), np.zeros(2)
+        push = self.push_monitor.update(est.t, cmp, zmp) if est.settled else self.push_monitor.idle()
+        if self.regulator is None:
+            return cmp, moment, push, None
+        momentum = est.terms.momentum[3:]
+        out = self.regulator.update(self.control_period, momentum, moment)
+        self.qp.angular_momentum.set_target(momentum, out.momentum_rate)
+        roll, pitch = out.angle
+        self.qp.torso.set_target(self._heading @ rotation_roll_pitch(roll, pitch))
+        return cmp, moment, push, out
 
 
 def make_controller(variant: str, robot: RobotSpec, tasks: TaskConfig,
                     control_period: float | None = None) -> PushRecoveryController | JointPDController:
     if variant == "full":
         return PushRecoveryController(robot, tasks, control_period)
+    if variant == "no-regulator":
+        return PushRecoveryController(robot, tasks, control_period, regulator=False)
     if variant == "pd":
         return JointPDController(robot)
     raise ValueError(f"unknown controller variant '{variant}'; expected one of {list(VARIANTS)}")

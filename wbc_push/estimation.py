@@ -197,7 +197,8 @@ class EstimatedState:
 
     q, v: Pinocchio configuration (x, y, z, qx, qy, qz, qw, joints) and velocity. `foot_wrenches` are the
     ground wrenches in each sole frame (left, right); `grf` their world sum; `zmp_measured` eq. (4);
-    `cog` the Kalman filter's (2, 3) state (rows x, y; columns COG, COG rate, ZMP).
+    `cog` the Kalman filter's (2, 3) state (rows x, y; columns COG, COG rate, ZMP); `com_acceleration` the
+    horizontal acceleration the IMU feels, which unlike the filter's LIPM includes what a push does.
     """
 
     t: float
@@ -210,6 +211,8 @@ class EstimatedState:
     grf: np.ndarray
     zmp_measured: np.ndarray
     cog: np.ndarray
+    com_acceleration: np.ndarray  # horizontal, from the pelvis IMU, low-pass filtered
+    settled: bool                 # past the estimator's warm-up (filters initialised)
 
     @property
     def com(self) -> np.ndarray:
@@ -252,6 +255,7 @@ class StateEstimator:
         self.observer = JointTorqueWrenchObserver(robot.n_joints, period, config.wrench_cutoff_hz,
                                                   config.wrench_damping)
         self.kalman = CogKalmanFilter(period, robot.nominal_cog_height, config.process_cov, config.sensor_cov)
+        self._acc_alpha = 1.0 - np.exp(-2.0 * np.pi * config.acceleration_cutoff_hz * period)
         self._foot_inertia = []
         for foot in robot.feet:
             frame = self.model.frames[self.model.getFrameId(foot.link)]
@@ -267,6 +271,8 @@ class StateEstimator:
         self.observer.reset()
         self.kalman.reset()
         self._zmp_prev: np.ndarray | None = None
+        self._acc_filtered: np.ndarray | None = None
+        self._ticks = 0
 
     def _base_rotation(self, imu_quat: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float, float]]:
         w, x, y, z = quat_multiply(tuple(imu_quat.tolist()), self._base_in_imu)
@@ -317,7 +323,13 @@ class StateEstimator:
             zmp = terms.com[:2].copy()  # in flight the ZMP is undefined; the LIPM's is under the COG
         zmp_rate = np.zeros(2) if self._zmp_prev is None else (zmp - self._zmp_prev) / self.period
         self._zmp_prev = zmp
-        com_acc = (R @ (self.imu_in_base @ state.imu_acc))[:2]
+        com_acc = (R @ (self.imu_in_base @ state.imu_acc))[:2]  # horizontal: gravity drops out
         cog = self.kalman.update(terms.com[:2], zmp, com_acc, zmp_rate)
+        if self._acc_filtered is None:
+            self._acc_filtered = com_acc
+        else:
+            self._acc_filtered = self._acc_filtered + self._acc_alpha * (com_acc - self._acc_filtered)
+        self._ticks += 1
         soles = {f: self.anchors[i].copy() for i, f in enumerate(self.feet) if f in self.stance}
-        return EstimatedState(state.t, q, v, self.stance, soles, terms, wrenches, grf, zmp, cog)
+        return EstimatedState(state.t, q, v, self.stance, soles, terms, wrenches, grf, zmp, cog,
+                              self._acc_filtered.copy(), self._ticks * self.period >= self.config.warmup_s)

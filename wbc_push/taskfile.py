@@ -82,6 +82,23 @@ class EstimationConfig:
     wrench_damping: float
     contact_on_fraction: float    # of the robot's weight
     contact_off_fraction: float
+    acceleration_cutoff_hz: float  # low-pass on the IMU's horizontal acceleration (push sensing)
+    warmup_s: float               # filters settle for this long before pushes are looked for
+
+
+@dataclass(frozen=True)
+class PushMonitorConfig:
+    threshold: float              # eq. (8) x_thre on ‖CMP − ZMP‖
+    release_threshold: float
+    min_duration: float
+
+
+@dataclass(frozen=True)
+class RegulatorConfig:
+    inertia: float                # M_d of eq. (7)
+    natural_frequency_hz: float
+    damping_ratio: float
+    max_angle: float              # the upper-body angle target is clipped to ± this
 
 
 @dataclass(frozen=True)
@@ -91,6 +108,8 @@ class TaskConfig:
     sim: SimConfig
     trial: TrialConfig
     estimation: EstimationConfig
+    push_monitor: PushMonitorConfig
+    regulator: RegulatorConfig
 
 
 def _pd_task(sec: Section, dim: int) -> PDTask:
@@ -180,5 +199,18 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         wrench_cutoff_hz=e.number("wrench_cutoff_hz", low=0.1, high=1000.0),
         wrench_damping=e.number("wrench_damping", low=0.0),
         contact_on_fraction=on, contact_off_fraction=off,
+        acceleration_cutoff_hz=e.number("acceleration_cutoff_hz", low=0.1, high=1000.0),
+        warmup_s=e.number("warmup_s", low=0.0, high=10.0),
     )
-    return TaskConfig(path, wbc, sim, trial, estimation)
+    pm = root.section("push_monitor")
+    threshold = pm.number("threshold_m", low=1e-4, high=1.0)
+    push_monitor = PushMonitorConfig(threshold, pm.number("release_threshold_m", low=1e-5, high=threshold),
+                                     pm.number("min_duration_s", low=0.0, high=1.0))
+    if not push_monitor.release_threshold < threshold:
+        raise ConfigError(path, "push_monitor.release_threshold_m", f"a number below threshold_m ({threshold})",
+                          push_monitor.release_threshold)
+    rg = root.section("regulator")
+    regulator = RegulatorConfig(
+        inertia=rg.number("inertia_kgm2", low=1e-3), natural_frequency_hz=rg.number("natural_frequency_hz", low=0.01),
+        damping_ratio=rg.number("damping_ratio", low=0.0), max_angle=rg.number("max_angle_rad", low=0.0, high=1.5))
+    return TaskConfig(path, wbc, sim, trial, estimation, push_monitor, regulator)

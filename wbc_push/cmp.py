@@ -1,0 +1,117 @@
+"""CMP criterion and push detection, paper §II.B-C, eqs. (5), (6) and (8), for both horizontal axes.
+
+Per horizontal axis k ∈ {x, y}, with F_hor,k the ground reaction force along k and F_ver the vertical one:
+
+    (5)  k_CMP = k_COG − (F_hor,k / F_ver) z_COG = k_ZMP − T_COG,k / F_ver
+    (6)  T_COG,k = F_ver (k_ZMP − k_COG) + F_hor,k z_COG
+
+T_COG,k is the paper's planar moment of the ground reaction about the COG in the vertical plane through
+axis k. In world components the moment about the COG is (T_COG,y, −T_COG,x, ·): T_COG,x is minus the moment
+about +y (pitch), T_COG,y the moment about +x (roll).
+
+The horizontal force fed to (5) and (6) is m ẍ_COG from the measured acceleration, so it holds the push:
+without one, the LIPM gives m ẍ = F_ver (x_COG − x_ZMP) / z_COG and the CMP sits on the ZMP; a push
+F_ext adds m ẍ = ... + F_ext and moves the CMP by −F_ext z_COG / F_ver.
+
+Sign (checked in tests/test_cmp.py): a push toward +x puts the CMP behind the ZMP, x_CMP − x_ZMP < 0;
+the push direction estimate is the angle of ZMP − CMP. The paper's classes follow: a push toward +x comes
+from behind (a "back" push, answered by a longer step), a push toward −x from the front (a "front" push,
+answered by stopping).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def cmp_position(com: np.ndarray, grf: np.ndarray) -> np.ndarray:
+    """Eq. (5), first form: CMP (x, y) from the COG (x, y, z) and the total ground reaction force."""
+    return com[:2] - grf[:2] / grf[2] * com[2]
+
+
+def cog_moment(com: np.ndarray, zmp: np.ndarray, grf: np.ndarray) -> np.ndarray:
+    """Eq. (6): T_COG per horizontal axis (x, y) from the COG, the ZMP and the ground reaction force."""
+    return grf[2] * (zmp - com[:2]) + grf[:2] * com[2]
+
+
+def cmp_from_moment(zmp: np.ndarray, moment: np.ndarray, vertical_force: float) -> np.ndarray:
+    """Eq. (5), second form: CMP = ZMP − T_COG / F_ver."""
+    return zmp - moment / vertical_force
+
+
+class PushClass(enum.Enum):
+    NONE = "none"
+    FRONT = "front"      # pushed from the front: toward −x (backward)
+    BACK = "back"        # pushed from behind: toward +x (forward)
+    SIDE = "side"        # mostly lateral
+
+
+@dataclass(frozen=True)
+class PushState:
+    pushed: bool
+    direction_deg: float | None     # angle of ZMP − CMP in the ground plane (0° = +x), while pushed
+    push_class: PushClass
+    separation_m: float             # ‖CMP − ZMP‖
+    since_s: float | None           # time the current push was declared
+
+
+def classify(direction_deg: float) -> PushClass:
+    """Front/back as in the paper (sign of x_CMP − x_ZMP: negative = back push), side when closer to ±y."""
+    c = math.cos(math.radians(direction_deg))
+    if abs(c) < math.cos(math.radians(45.0)):
+        return PushClass.SIDE
+    return PushClass.BACK if c > 0 else PushClass.FRONT
+
+
+class PushMonitor:
+    """Eq. (8): pushed while ‖CMP − ZMP‖ ≥ threshold, with hysteresis and a minimum duration.
+
+    The push is declared once the separation has stayed above `threshold` for `min_duration` s, and
+    released once it has stayed below `release_threshold` for `min_duration` s.
+    """
+
+    def __init__(self, threshold: float, release_threshold: float, min_duration: float) -> None:
+        if not 0.0 < release_threshold < threshold:
+            raise ValueError(f"push monitor needs 0 < release < threshold, got {release_threshold}, {threshold}")
+        self.threshold, self.release_threshold, self.min_duration = threshold, release_threshold, min_duration
+        self.reset()
+
+    def reset(self) -> None:
+        self.pushed = False
+        self._candidate_since: float | None = None
+        self._since: float | None = None
+        self._direction: float | None = None
+        self.detections = 0
+
+    def idle(self) -> PushState:
+        """The state reported while the monitor is not yet looking (estimator warm-up)."""
+        return PushState(False, None, PushClass.NONE, 0.0, None)
+
+    def update(self, t: float, cmp: np.ndarray, zmp: np.ndarray) -> PushState:
+        delta = cmp - zmp
+        separation = float(math.hypot(delta[0], delta[1]))
+        if not math.isfinite(separation):
+            separation = 0.0
+        crossing = separation < self.release_threshold if self.pushed else separation >= self.threshold
+        if crossing:
+            if self._candidate_since is None:
+                self._candidate_since = t
+            if t - self._candidate_since >= self.min_duration - 1e-9:
+                self.pushed = not self.pushed
+                self._candidate_since = None
+                if self.pushed:
+                    self.detections += 1
+                    self._since = t
+                else:
+                    self._since, self._direction = None, None
+        else:
+            self._candidate_since = None
+        if self.pushed and separation >= self.release_threshold:
+            self._direction = math.degrees(math.atan2(-delta[1], -delta[0]))
+        direction = self._direction if self.pushed else None
+        push_class = classify(direction) if direction is not None else PushClass.NONE
+        return PushState(self.pushed, direction, push_class, separation, self._since)
