@@ -99,3 +99,12 @@ def test_control_rate_must_divide_the_physics_rate(g1, tasks):
     assert Simulation(g1, tasks.sim, control_rate_hz=200.0).substeps == 5  # the paper's 5 ms
     with pytest.raises(ValueError, match="300"):
         Simulation(g1, tasks.sim, control_rate_hz=300.0)
+
+
+def test_noise_only_when_asked(g1, tasks):
+    clean = Simulation(g1, tasks.sim)
+    assert np.array_equal(clean.read_state().q, clean.read_state().q)
+    noisy = Simulation(g1, tasks.sim, noise=True, seed=3)
+    a, b = noisy.read_state(), noisy.read_state()
+    assert not np.array_equal(a.dq, b.dq)
+    assert np.std(a.dq - clean.read_state().dq) == pytest.approx(tasks.sim.noise.joint_velocity, rel=0.5)

@@ -12,15 +12,19 @@ def test_default_task_file_loads(tasks):
     assert tasks.wbc.solver == "proxsuite"
     assert tasks.wbc.com.kp.shape == (3,)
     assert 0 < tasks.sim.timestep <= 0.002
-    assert not tasks.sim.noise.any()
+    assert tasks.sim.noise.any()  # a profile, applied only when a trial asks for noise
 
 
 @pytest.mark.parametrize(("old", "new", "key"), [
     ('solver = "proxsuite"', 'solver = "magic"', "wbc.solver"),
     ("timestep_s = 0.001", "timestep_s = 0.01", "sim.timestep_s"),
     ("kp = [40.0, 40.0, 60.0]", "kp = [40.0, 40.0]", "wbc.com.kp"),
-    ("gyro = 0.0", "gyro = -1.0", "sim.noise.gyro"),
-    ("gyro = 0.0", "gyroscope = 0.1", "sim.noise.gyroscope"),
+    ("gyro = 0.005", "gyro = -1.0", "sim.noise.gyro"),
+    ("gyro = 0.005", "gyroscope = 0.1", "sim.noise.gyroscope"),
+    ("release_threshold_m = 0.01", "release_threshold_m = 0.05", "push_monitor.release_threshold_m"),
+    ("R = [[1e-6, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, 10.0]]",
+     "R = [[1e-6, 0.0, 0.0], [0.0, -1e-4, 0.0], [0.0, 0.0, 10.0]]", "estimation.kalman.R"),
+    ("off_fraction_of_weight = 0.05", "off_fraction_of_weight = 0.5", "estimation.contact.off_fraction_of_weight"),
 ])
 def test_broken_task_file_names_key(tmp_path, old, new, key):
     text = (REPO_ROOT / "tasks" / "default.toml").read_text()

@@ -25,6 +25,11 @@ def _print(payload: dict, as_json: bool, title: str) -> None:
         return
     print(title)
     for key, value in payload.items():
+        if isinstance(value, dict):
+            print(f"  {key}")
+            for sub, inner in value.items():
+                print(f"    {sub:<18} {f'{inner:.4f}' if isinstance(inner, float) else inner}")
+            continue
         text = f"{value:.4f}" if isinstance(value, float) else str(value)
         print(f"  {key:<20} {text}")
 
@@ -34,15 +39,19 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tasks", default="default", help="task file: name under tasks/ or a path")
     p.add_argument("--variant", default="full", choices=VARIANTS, help="controller variant")
     p.add_argument("--rate", type=float, default=None, help="control rate in Hz (default: the robot file's)")
+    p.add_argument("--noise", action="store_true", help="add the task file's [sim.noise] to every sensor reading")
+    p.add_argument("--ankle-ft", action="store_true",
+                   help="simulate ankle force/torque sensors and estimate foot wrenches from them")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
 def cmd_stand(args: argparse.Namespace) -> int:
     result = run_trial(TrialSpec(robot=args.robot, tasks=args.tasks, variant=args.variant,
-                                 duration=args.duration, control_rate_hz=args.rate))
+                                 duration=args.duration, control_rate_hz=args.rate, noise=args.noise,
+                                 ankle_ft=True if args.ankle_ft else None))
     payload = {"fell": result.fell, "duration_s": round(result.duration_s, 6),
                "max_pelvis_drift_m": result.max_pelvis_drift_m, "qp_failures": result.qp_failures,
-               "ticks": result.ticks}
+               "ticks": result.ticks, "push_detections": result.metrics["push_detections"]}
     if result.fell:
         payload["fall_time_s"] = result.fall_time
     _print(payload, args.json, f"stand: {args.robot}, variant {args.variant}")
@@ -50,16 +59,19 @@ def cmd_stand(args: argparse.Namespace) -> int:
 
 
 def push_payload(result: TrialResult, push: PushRequest) -> dict:
+    m = result.metrics
     return {"recovered": result.recovered, "fell": result.fell, "dv_mps": push.dv,
             "direction_deg": push.direction_deg, "bound_dv0_mps": result.bound_dv0_mps,
             "qp_failures": result.qp_failures, "fall_time_s": result.fall_time,
-            "final_com_speed_mps": result.final_com_speed_mps}
+            "final_com_speed_mps": result.final_com_speed_mps, "estimator": m.get("estimator"),
+            "detection": m.get("detection"), "am_decay_s": m.get("am_decay_s"), "zmp_p2p_m": m.get("zmp_p2p_m")}
 
 
 def cmd_push(args: argparse.Namespace) -> int:
     push = PushRequest(args.body, args.direction, args.dv, args.push_duration)
     result = run_trial(TrialSpec(robot=args.robot, tasks=args.tasks, variant=args.variant, gait=args.gait,
-                                 push=push, seed=args.seed, control_rate_hz=args.rate), keep_log=bool(args.log))
+                                 push=push, seed=args.seed, control_rate_hz=args.rate, noise=args.noise,
+                                 ankle_ft=True if args.ankle_ft else None), keep_log=bool(args.log))
     if args.log:
         result.save_log(args.log)
     _print(push_payload(result, push), args.json,

@@ -107,8 +107,8 @@ class PushRecoveryController:
         self.push_monitor = PushMonitor(pm.threshold, pm.release_threshold, pm.min_duration)
         rc = tasks.regulator
         self.regulator = AngularMomentumRegulator(
-            ImpedanceGains.from_frequency(rc.inertia, rc.natural_frequency_hz, rc.damping_ratio), rc.max_angle
-        ) if regulator else None
+            ImpedanceGains.from_frequency(rc.inertia, rc.natural_frequency_hz, rc.damping_ratio), rc.max_angle,
+            rc.momentum_cutoff_hz) if regulator else None
         if self.regulator is None:
             self.qp.angular_momentum.weight = 0.0  # the regulator is the angular-momentum task's only source
         self.reset()

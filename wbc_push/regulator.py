@@ -52,18 +52,30 @@ def external_torque(cog_moment: np.ndarray) -> np.ndarray:
 class AngularMomentumRegulator:
     """Eq. (7) for roll and pitch; `update(dt, L, T_COG)` advances one tick."""
 
-    def __init__(self, gains: ImpedanceGains, max_angle: float) -> None:
+    def __init__(self, gains: ImpedanceGains, max_angle: float, momentum_cutoff_hz: float) -> None:
         self.gains, self.max_angle = gains, max_angle
+        self.momentum_cutoff_hz = momentum_cutoff_hz
         self.reset()
 
     def reset(self) -> None:
         self.angle = np.zeros(2)
         self.rate = np.zeros(2)
+        self._momentum: np.ndarray | None = None
 
     def update(self, dt: float, momentum: np.ndarray, cog_moment: np.ndarray) -> RegulatorOutput:
-        """`momentum`: measured centroidal angular momentum (world x, y, z); `cog_moment`: eq. (6)."""
+        """`momentum`: measured centroidal angular momentum (world x, y, z); `cog_moment`: eq. (6).
+
+        The measured momentum is low-pass filtered (first order) before it defines θ̇: it comes from joint
+        velocities, and their noise would otherwise reach the motors through the −B θ̇ term.
+        """
         g = self.gains
-        self.rate = np.array([momentum[0], momentum[1]]) / g.inertia
+        measured = np.array([momentum[0], momentum[1]])
+        if self._momentum is None:
+            self._momentum = measured
+        else:
+            alpha = 1.0 - math.exp(-2.0 * math.pi * self.momentum_cutoff_hz * dt)
+            self._momentum = self._momentum + alpha * (measured - self._momentum)
+        self.rate = self._momentum / g.inertia
         self.angle = np.clip(self.angle + dt * self.rate, -self.max_angle, self.max_angle)
         rate = -(g.damping * self.rate + g.stiffness * self.angle)
         return RegulatorOutput(self.angle.copy(), self.rate.copy(), np.array([rate[0], rate[1], 0.0]),

@@ -99,6 +99,7 @@ class RegulatorConfig:
     natural_frequency_hz: float
     damping_ratio: float
     max_angle: float              # the upper-body angle target is clipped to ± this
+    momentum_cutoff_hz: float     # low-pass on the measured angular momentum
 
 
 @dataclass(frozen=True)
@@ -212,5 +213,6 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
     rg = root.section("regulator")
     regulator = RegulatorConfig(
         inertia=rg.number("inertia_kgm2", low=1e-3), natural_frequency_hz=rg.number("natural_frequency_hz", low=0.01),
-        damping_ratio=rg.number("damping_ratio", low=0.0), max_angle=rg.number("max_angle_rad", low=0.0, high=1.5))
+        damping_ratio=rg.number("damping_ratio", low=0.0), max_angle=rg.number("max_angle_rad", low=0.0, high=1.5),
+        momentum_cutoff_hz=rg.number("momentum_cutoff_hz", low=0.1, high=1000.0))
     return TaskConfig(path, wbc, sim, trial, estimation, push_monitor, regulator)

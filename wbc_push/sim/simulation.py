@@ -11,7 +11,7 @@ import numpy as np
 
 from wbc_push.robot import RobotSpec, standing_configuration
 from wbc_push.sim.world import build_world
-from wbc_push.taskfile import SimConfig, TrialConfig
+from wbc_push.taskfile import SensorNoise, SimConfig, TrialConfig
 from wbc_push.types import JointCommand, PushSpec, RobotState
 
 
@@ -24,9 +24,9 @@ class Simulation:
     """A robot in MuJoCo, stepped one control period at a time under a `JointCommand`."""
 
     def __init__(self, robot: RobotSpec, sim: SimConfig, control_rate_hz: float | None = None,
-                 ankle_ft: bool | None = None, seed: int = 0) -> None:
+                 ankle_ft: bool | None = None, seed: int = 0, noise: bool = False) -> None:
         self.robot = robot
-        self.noise = sim.noise
+        self.noise = sim.noise if noise else SensorNoise()  # the task file's profile, when asked for
         self.rng = np.random.default_rng(seed)
         self.has_ft = robot.has_ankle_ft if ankle_ft is None else ankle_ft
         self.model, self.index = build_world(robot, sim, ankle_ft=self.has_ft)

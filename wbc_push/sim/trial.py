@@ -7,6 +7,7 @@ COG's horizontal speed back under the rest threshold at the end.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,11 +15,12 @@ from pathlib import Path
 import numpy as np
 
 from wbc_push.capturability import bound_delta_v, convex_hull, distance_to_edge, lipm_omega
-from wbc_push.controller import make_controller
+from wbc_push.controller import TickInfo, make_controller
 from wbc_push.robot import RobotSpec, load_robot
+from wbc_push.sim.metrics import angular_momentum_decay, detection, estimator_rms, false_detections, zmp_peak_to_peak
 from wbc_push.sim.simulation import Simulation
 from wbc_push.taskfile import TaskConfig, load_tasks
-from wbc_push.types import PushSpec
+from wbc_push.types import JointCommand, PushSpec
 
 GAITS = ("stand",)
 
@@ -43,7 +45,8 @@ class TrialSpec:
     duration: float | None = None      # default: settle + push + recovery window
     seed: int = 0
     control_rate_hz: float | None = None
-    ankle_ft: bool | None = None
+    ankle_ft: bool | None = None        # simulate ankle F/T sensors (and let the estimator use them)
+    noise: bool = False                 # add the task file's [sim.noise] to every reading
 
 
 @dataclass
@@ -57,10 +60,52 @@ class TrialResult:
     max_pelvis_drift_m: float
     final_com_speed_mps: float
     bound_dv0_mps: float | None
+    metrics: dict[str, object] = field(default_factory=dict)
     log: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
 
     def save_log(self, path: str | Path) -> None:
         np.savez_compressed(path, **self.log)
+
+
+class TrialLog:
+    """Per-tick arrays: simulator truth beside the controller's estimates (see DESIGN's trial log)."""
+
+    FIELDS = ("t", "com_true", "com_vel_true", "com_est", "com_vel_est", "zmp_true", "zmp_est", "zmp_measured",
+              "cmp", "cog_moment", "am_true", "regulator_angle", "pushed", "push_direction_deg", "pelvis",
+              "push_active", "qp_ok", "step_time_s", "tau_cmd")
+
+    def __init__(self) -> None:
+        self.columns: dict[str, list] = {k: [] for k in self.FIELDS}
+
+    def record(self, sim: Simulation, info: TickInfo | None, command: JointCommand, pelvis: np.ndarray) -> None:
+        c = self.columns
+        nan2, nan3 = np.full(2, np.nan), np.full(3, np.nan)
+        est = info.estimate if info is not None else None
+        c["t"].append(sim.time)
+        c["com_true"].append(sim.true_com())
+        c["com_vel_true"].append(sim.true_com_velocity())
+        c["am_true"].append(sim.true_angular_momentum())
+        c["zmp_true"].append(sim.true_zmp())
+        c["pelvis"].append(pelvis)
+        c["push_active"].append(any(p.active(sim.time) for p in sim.pushes))
+        c["qp_ok"].append(not command.safe_fallback)
+        c["tau_cmd"].append(command.tau)
+        c["com_est"].append(est.com if est is not None else nan3)
+        c["com_vel_est"].append(est.com_velocity if est is not None else nan3)
+        c["zmp_est"].append(est.zmp if est is not None else nan2)
+        c["zmp_measured"].append(est.zmp_measured if est is not None else nan2)
+        c["cmp"].append(info.cmp if info is not None and info.cmp is not None else nan2)
+        c["cog_moment"].append(info.cog_moment if info is not None and info.cog_moment is not None else nan2)
+        regulator = info.regulator if info is not None else None
+        c["regulator_angle"].append(regulator.angle if regulator is not None else nan2)
+        push = info.push if info is not None else None
+        c["pushed"].append(bool(push.pushed) if push is not None else False)
+        c["push_direction_deg"].append(push.direction_deg if push is not None and push.direction_deg is not None
+                                       else np.nan)
+        c["step_time_s"].append(info.step_time_s if info is not None else np.nan)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(v) for k, v in self.columns.items()}
 
 
 def support_polygon(sim: Simulation) -> np.ndarray:
@@ -90,7 +135,9 @@ def run_trial(spec: TrialSpec, robot: RobotSpec | None = None, tasks: TaskConfig
         raise ValueError(f"unknown gait '{spec.gait}'; expected one of {list(GAITS)}")
     robot = robot or load_robot(spec.robot)
     tasks = tasks or load_tasks(spec.tasks)
-    sim = Simulation(robot, tasks.sim, spec.control_rate_hz, spec.ankle_ft, seed=spec.seed)
+    if spec.ankle_ft is not None and spec.ankle_ft != robot.has_ankle_ft:
+        robot = dataclasses.replace(robot, has_ankle_ft=spec.ankle_ft)
+    sim = Simulation(robot, tasks.sim, spec.control_rate_hz, seed=spec.seed, noise=spec.noise)
     controller = make_controller(spec.variant, robot, tasks, sim.control_period)
     push_start = tasks.trial.settle
     push_end = push_start
@@ -100,9 +147,7 @@ def run_trial(spec: TrialSpec, robot: RobotSpec | None = None, tasks: TaskConfig
         push_end = push_start + p.duration
     duration = spec.duration if spec.duration is not None else push_end + tasks.trial.recovery_window
 
-    columns: dict[str, list] = {k: [] for k in (
-        "t", "com_true", "com_vel_true", "com_est", "com_vel_est", "zmp_true", "pelvis", "push_active",
-        "qp_ok", "step_time_s", "tau_cmd")}
+    log = TrialLog()
     pelvis0 = sim.pelvis_position()
     drift = 0.0
     bound = None
@@ -120,24 +165,18 @@ def run_trial(spec: TrialSpec, robot: RobotSpec | None = None, tasks: TaskConfig
             on_tick(sim)
         pelvis = sim.pelvis_position()
         drift = max(drift, float(np.linalg.norm(pelvis[:2] - pelvis0[:2])))
-        if keep_log:
-            info = controller.last_info
-            columns["t"].append(sim.time)
-            columns["com_true"].append(sim.true_com())
-            columns["com_vel_true"].append(sim.true_com_velocity())
-            columns["com_est"].append(info.com if info is not None else np.full(3, np.nan))
-            columns["com_vel_est"].append(info.com_velocity if info is not None else np.full(3, np.nan))
-            columns["zmp_true"].append(sim.true_zmp())
-            columns["pelvis"].append(pelvis)
-            columns["push_active"].append(any(p.active(sim.time) for p in sim.pushes))
-            columns["qp_ok"].append(not command.safe_fallback)
-            columns["step_time_s"].append(info.step_time_s if info is not None else np.nan)
-            columns["tau_cmd"].append(command.tau)
+        log.record(sim, controller.last_info, command, pelvis)
         if sim.fallen(tasks.trial):
             fell, fall_time = True, sim.time
             break
     final_speed = float(np.linalg.norm(sim.true_com_velocity()[:2]))
     recovered = (not fell) and final_speed < tasks.trial.rest_velocity
-    log = {k: np.asarray(v) for k, v in columns.items()} if keep_log else {}
+    arrays = log.arrays()
+    metrics: dict[str, object] = {"estimator": estimator_rms(arrays)}
+    if spec.push is not None:
+        metrics["detection"] = detection(arrays, push_start)
+        metrics["am_decay_s"] = angular_momentum_decay(arrays, push_start, push_end)
+        metrics["zmp_p2p_m"] = zmp_peak_to_peak(arrays, push_end, spec.push.direction_deg)
+    metrics["push_detections"] = false_detections(arrays)
     return TrialResult(fell, fall_time, recovered, sim.time, ticks, controller.stats.qp_failures, drift,
-                       final_speed, bound, log)
+                       final_speed, bound, metrics, arrays if keep_log else {})
