@@ -1,4 +1,5 @@
-"""The `wbc-push demo` report: a reduced demo writes the report, the figures and (with video) a GIF."""
+"""The `wbc-push demo` report: a reduced demo writes the report, the figures (including the regulator
+effect, full vs no-regulator) and (with video) a GIF."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import pytest
 from PIL import Image
 
 from wbc_push.analysis.demo import gif_frame_durations, load_demo_settings, max_cog_excursion, run_demo
+from wbc_push.analysis.plots import push_axes
 from wbc_push.config import REPO_ROOT, ConfigError
 from wbc_push.taskfile import load_tasks
 
@@ -56,6 +58,13 @@ def test_cog_excursion_is_measured_from_the_push_start():
     assert max_cog_excursion({"t": t, "com_true": com}, 1.0) == pytest.approx(0.05)
 
 
+def test_push_axes_are_along_and_about_the_tipping_axis():
+    along, about = push_axes(0.0)
+    assert along == pytest.approx([1.0, 0.0]) and about == pytest.approx([0.0, 1.0, 0.0], abs=1e-12)
+    along, about = push_axes(90.0)
+    assert along == pytest.approx([0.0, 1.0], abs=1e-12) and about == pytest.approx([-1.0, 0.0, 0.0], abs=1e-12)
+
+
 def test_reduced_demo_writes_report_and_figures(tmp_path, capsys):
     summary = run_demo(out_dir=tmp_path, directions=[0.0, 180.0], duration=SHORT_TRIAL_S, video=False)
     json.dumps(summary)
@@ -69,7 +78,21 @@ def test_reduced_demo_writes_report_and_figures(tmp_path, capsys):
         assert Path(push["figure"]).name in report
         assert not push["fell"] and push["qp_failures"] == 0
     assert Path(summary["overview"]).is_file()
-    assert len(capsys.readouterr().err.strip().splitlines()) >= 2     # one progress line per push
+    effect = summary["regulator_effect"]
+    assert effect["direction_deg"] == 0.0 and effect["dv_mps"] == summary["settings"]["dv_mps"]
+    figure = Path(effect["figure"])
+    assert figure == tmp_path / "regulator_effect.png" and figure.is_file()
+    assert figure.name in report
+    with Image.open(figure) as image:
+        assert image.size[0] > 300 and image.size[1] > 300
+    assert set(effect["variants"]) == {"full", "no-regulator"}
+    for metrics in effect["variants"].values():
+        assert not metrics["fell"] and metrics["qp_failures"] == 0
+        assert metrics["am_decay_s"] is not None and metrics["zmp_p2p_m"] is not None
+        assert f"{metrics['am_decay_s']:.3f} s" in report            # both variants' metrics in the caption
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) >= 3      # one progress line per push and one for the extra no-regulator trial
+    assert any("no-regulator" in line for line in err)
 
 
 def _gif_length_s(path: Path) -> float:
@@ -83,7 +106,9 @@ def _gif_length_s(path: Path) -> float:
 
 
 def test_demo_with_video_writes_a_gif(tmp_path):
-    summary = run_demo(out_dir=tmp_path, directions=[90.0], duration=SHORT_TRIAL_S, video=True, progress=False)
+    summary = run_demo(out_dir=tmp_path, directions=[90.0], duration=SHORT_TRIAL_S, video=True, progress=False,
+                       regulator_effect=False)
+    assert summary["regulator_effect"] is None and not (tmp_path / "regulator_effect.png").exists()
     gif = Path(summary["video"])
     assert gif.is_file() and gif.name in (tmp_path / "report.md").read_text(encoding="utf-8")
     frames = iio.imread(gif)

@@ -131,7 +131,8 @@ class CogKalmanFilter:
 
         [x, ẋ, p]_{t+1} = [[1, T, 0], [ω²T, 1, −ω²T], [0, 0, 1]] [x, ẋ, p]_t + [0, 0, T]ᵀ u_t,
 
-    u_t = ṗ_t the ZMP velocity (a virtual input, here the measured ZMP's finite difference). The sensor
+    u_t = ṗ_t the ZMP velocity (a virtual input: the planned ZMP's rate, zero while standing; the measured
+    ZMP's finite difference would feed its noise, amplified by 1/T, straight into the prediction). The sensor
     model (3) observes (x_COG from kinematics, x_ZMP from the foot wrenches, ẍ_COG from the IMU) as
     H = [[1, 0, 0], [0, 0, 1], [ω², 0, −ω²]]. Both axes run in one 6-state filter, block-diagonal, so the
     axes stay independent; Q and R are the per-axis 3x3 covariances of the task file (paper Table I).
@@ -270,7 +271,6 @@ class StateEstimator:
         self.contacts.reset()
         self.observer.reset()
         self.kalman.reset()
-        self._zmp_prev: np.ndarray | None = None
         self._acc_filtered: np.ndarray | None = None
         self._ticks = 0
 
@@ -281,7 +281,8 @@ class StateEstimator:
             raise ValueError(f"IMU quaternion {imu_quat} is not a rotation")
         return quat_wxyz_to_matrix((w, x, y, z)), (x / norm, y / norm, z / norm, w / norm)
 
-    def update(self, state: RobotState) -> EstimatedState:
+    def update(self, state: RobotState, zmp_rate_reference: np.ndarray | None = None) -> EstimatedState:
+        """One tick. `zmp_rate_reference`: the planned ZMP velocity (the filter's virtual input), default 0."""
         R, quat_xyzw = self._base_rotation(state.imu_quat)
         model, data = self.model, self.data
         q = np.empty(model.nq)
@@ -321,8 +322,7 @@ class StateEstimator:
         zmp, grf = zmp_from_foot_wrenches(positions, rotations, wrenches)
         if not np.all(np.isfinite(zmp)):
             zmp = terms.com[:2].copy()  # in flight the ZMP is undefined; the LIPM's is under the COG
-        zmp_rate = np.zeros(2) if self._zmp_prev is None else (zmp - self._zmp_prev) / self.period
-        self._zmp_prev = zmp
+        zmp_rate = np.zeros(2) if zmp_rate_reference is None else zmp_rate_reference
         com_acc = (R @ (self.imu_in_base @ state.imu_acc))[:2]  # horizontal: gravity drops out
         cog = self.kalman.update(terms.com[:2], zmp, com_acc, zmp_rate)
         if self._acc_filtered is None:

@@ -3,7 +3,9 @@
 The pushes (ΔV, directions, duration, body) and the video settings come from the `[demo]` table of the
 task file. For each push a closed-loop trial runs in MuJoCo; the demo writes `report.md` (a results
 table with the figures embedded), one PNG per push, an overview PNG, `summary.json`, and a GIF of the
-first push rendered headless with `mujoco.Renderer` and a camera tracking the pelvis.
+first push rendered headless with `mujoco.Renderer` and a camera tracking the pelvis. A last figure
+(`regulator_effect.png`, in the style of Fig. 12 of Chang et al.) repeats the first push with the controller
+variants "full" and "no-regulator" and overlays their measured ZMP and angular momentum about the COG.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import imageio.v3 as iio
 import mujoco
 import numpy as np
 
-from wbc_push.analysis.plots import PushPlot, plot_overview, plot_push
+from wbc_push.analysis.plots import PushPlot, RegulatorRun, plot_overview, plot_push, plot_regulator_effect
 from wbc_push.config import ConfigError, Section, load_toml
 from wbc_push.robot import RobotSpec, load_robot
 from wbc_push.sim.simulation import Simulation
@@ -35,6 +37,9 @@ ARROW_RGBA = np.array([0.9, 0.1, 0.1, 1.0], dtype=np.float32)   # the push, draw
 ARROW_LENGTH_M = 0.35
 ARROW_GAP_M = 0.12          # arrow tip stops this far from the pelvis origin
 ARROW_WIDTH_M = 0.025
+
+REGULATOR_VARIANTS = ("full", "no-regulator")    # the regulator-effect figure: with and without regulation
+REGULATOR_WINDOW_S = (0.25, 2.0)     # its time axis: this long before the push starts and after it ends
 
 
 # --- settings ----------------------------------------------------------------------------------
@@ -274,6 +279,75 @@ def _progress_line(index: int, count: int, push: dict[str, Any]) -> str:
             f"{push['qp_failures']} QP failures, {push['wall_s']:.1f} s)")
 
 
+# --- the regulator effect (Fig. 12 style) ---------------------------------------------------------
+def _variant_metrics(result: TrialResult, wall_s: float) -> dict[str, Any]:
+    m = result.metrics
+
+    def number(key: str) -> float | None:
+        value = m.get(key)
+        return None if value is None else float(value)
+
+    return {"am_decay_s": number("am_decay_s"), "zmp_p2p_m": number("zmp_p2p_m"), "fell": bool(result.fell),
+            "recovered": bool(result.recovered), "qp_failures": int(result.qp_failures),
+            "wall_s": round(wall_s, 2)}
+
+
+def _run_regulator_effect(first: PushOutcome, demo_variant: str, settings: DemoSettings, robot: str, tasks: str,
+                          robot_spec: RobotSpec, task_config: TaskConfig, duration: float | None, out_dir: Path,
+                          progress: bool) -> dict[str, Any]:
+    """The first demo push once per variant of `REGULATOR_VARIANTS`, plotted together.
+
+    The demo's own trial of that push is reused when the demo already ran one of these variants (the
+    trials are deterministic, so rerunning it would give the same log).
+    """
+    angle = first.direction_deg
+    push = PushRequest(settings.push_body, angle, settings.dv, settings.push_duration)
+    runs: list[RegulatorRun] = []
+    variants: dict[str, dict[str, Any]] = {}
+    for variant in REGULATOR_VARIANTS:
+        if variant == demo_variant:
+            result, wall = first.result, first.wall_s
+        else:
+            spec = TrialSpec(robot=robot, tasks=tasks, variant=variant, gait="stand", push=push, duration=duration)
+            tic = time.perf_counter()
+            result = run_trial(spec, robot=robot_spec, tasks=task_config, keep_log=True)
+            wall = time.perf_counter() - tic
+        variants[variant] = _variant_metrics(result, wall)
+        runs.append(RegulatorRun(variant, result.log, variants[variant]["am_decay_s"]))
+        if progress:
+            print(f"regulator effect: {angle:g}° ΔV {settings.dv:g} m/s, variant {variant} -> "
+                  f"{_decay_text(variants[variant])}", file=sys.stderr, flush=True)
+    push_start = task_config.trial.settle
+    push_end = push_start + settings.push_duration
+    title = (f"regulator effect: push from {angle:g}°, ΔV {settings.dv:g} m/s for {settings.push_duration:g} s "
+             f"({' vs '.join(REGULATOR_VARIANTS)})")
+    figure = plot_regulator_effect(runs, PushPlot(title, push_start, push_end), angle,
+                                   out_dir / "regulator_effect.png",
+                                   window=(push_start - REGULATOR_WINDOW_S[0], push_end + REGULATOR_WINDOW_S[1]))
+    return {"direction_deg": angle, "dv_mps": settings.dv, "push_duration_s": settings.push_duration,
+            "figure": str(figure), "variants": variants}
+
+
+def _optional(value: float | None, scale: float, unit: str, digits: int) -> str:
+    return "n/a" if value is None else f"{value * scale:.{digits}f} {unit}"
+
+
+def _decay_text(metrics: dict[str, Any]) -> str:
+    return (f"am_decay_s {_optional(metrics['am_decay_s'], 1.0, 's', 3)}, "
+            f"zmp_p2p_m {_optional(metrics['zmp_p2p_m'], 1000.0, 'mm', 1)}")
+
+
+def _regulator_section(effect: dict[str, Any]) -> list[str]:
+    caption = "; ".join(f"{name}: {_decay_text(m)}" for name, m in effect["variants"].items())
+    return ["## Regulator effect", "",
+            f"The push from {effect['direction_deg']:g}° (ΔV {effect['dv_mps']:g} m/s) with and without the "
+            "angular-momentum regulator: (a) the measured ZMP along the push, (b) the angular momentum about "
+            "the COG about the horizontal axis perpendicular to the push (solid) and its magnitude (dotted).",
+            "", f"![regulator effect]({Path(effect['figure']).name})", "",
+            f"*{caption} (am_decay_s: time after the push until |L| stays under 10 % of its peak; zmp_p2p_m: "
+            "peak-to-peak of the true ZMP along the push after it ends).*", ""]
+
+
 # --- the report --------------------------------------------------------------------------------
 def _yes_no(flag: bool) -> str:
     return "yes" if flag else "no"
@@ -317,6 +391,8 @@ def _report_text(summary: dict[str, Any]) -> str:
         name = Path(p["figure"]).name
         lines += [f"## Push from {p['direction_deg']:g}°", "",
                   f"![push from {p['direction_deg']:g}°]({name})", ""]
+    if summary.get("regulator_effect") is not None:
+        lines += _regulator_section(summary["regulator_effect"])
     return "\n".join(lines)
 
 
@@ -334,12 +410,14 @@ def _plot_all(outcomes: Sequence[PushOutcome], settings: DemoSettings, push_star
 # --- entry point -------------------------------------------------------------------------------
 def run_demo(robot: str = "g1", tasks: str = "default", out_dir: Path = Path("out/demo"), video: bool = True,
              progress: bool = True, directions: Sequence[float] | None = None, duration: float | None = None,
-             variant: str = "full") -> dict[str, Any]:
+             variant: str = "full", regulator_effect: bool = True) -> dict[str, Any]:
     """Push the standing robot from each direction of the task file's `[demo]` table; write the report.
 
     `directions` overrides the table's directions and `duration` the trial length (both for quick runs).
-    Returns a JSON-serialisable summary: `out_dir`, `report`, `pushes` (one dict per push), `overview`,
-    `video` (the GIF's path or None), `settings`, `wall_s`.
+    With `regulator_effect` the first push is also run with the variants "full" and "no-regulator" for the
+    regulator-effect figure. Returns a JSON-serialisable summary: `out_dir`, `report`, `pushes` (one dict
+    per push), `overview`, `video` (the GIF's path or None), `regulator_effect` (None, or the figure's path
+    and each variant's `am_decay_s`, `zmp_p2p_m`, `fell`, `recovered`, `qp_failures`), `settings`, `wall_s`.
     """
     start = time.perf_counter()
     out_dir = Path(out_dir)
@@ -364,6 +442,10 @@ def run_demo(robot: str = "g1", tasks: str = "default", out_dir: Path = Path("ou
             print(_progress_line(i + 1, len(angles), pushes[-1]), file=sys.stderr, flush=True)
 
     overview = _plot_all(outcomes, settings, push_start, out_dir)
+    effect = None
+    if regulator_effect and outcomes:
+        effect = _run_regulator_effect(outcomes[0], variant, settings, robot, tasks, robot_spec, task_config,
+                                       duration, out_dir, progress)
     for summary_push, outcome in zip(pushes, outcomes, strict=True):
         summary_push["figure"] = str(outcome.figure)
     report_path = out_dir / "report.md"
@@ -381,6 +463,7 @@ def run_demo(robot: str = "g1", tasks: str = "default", out_dir: Path = Path("ou
         "pushes": pushes,
         "overview": str(overview),
         "video": next((str(o.video) for o in outcomes if o.video is not None), None),
+        "regulator_effect": effect,
     }
     summary["wall_s"] = round(time.perf_counter() - start, 2)
     report_path.write_text(_report_text(summary), encoding="utf-8")

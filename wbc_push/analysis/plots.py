@@ -1,4 +1,4 @@
-"""Figures of push trials (matplotlib, Agg, no pyplot state): COG, ZMP and pelvis height over time.
+"""Figures of push trials (matplotlib, Agg, no pyplot state): COG, ZMP, pelvis height and angular momentum.
 
 Every function takes a trial log as written by `run_trial(..., keep_log=True)` and saves a PNG.
 """
@@ -117,5 +117,68 @@ def plot_overview(logs: Sequence[Log], labels: Sequence[str], polygon: np.ndarra
     ax.set_title("COG paths (true) of all pushes")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
+    figure.savefig(path)
+    return path
+
+
+@dataclass(frozen=True)
+class RegulatorRun:
+    """One controller variant's log of the regulator-effect push, with its label and AM decay time."""
+
+    label: str
+    log: Log
+    am_decay_s: float | None = None
+
+
+REGULATOR_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple")
+
+
+def push_axes(direction_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors in the ground plane: along the push (2,) and about the horizontal axis z x u (3,).
+
+    A push along u tips the robot about z x u, so that component of the angular momentum is the one the
+    push excites.
+    """
+    a = np.deg2rad(direction_deg)
+    return np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a), 0.0])
+
+
+def plot_regulator_effect(runs: Sequence[RegulatorRun], plot: PushPlot, direction_deg: float, path: Path,
+                          window: tuple[float, float] | None = None) -> Path:
+    """Fig. 12 style: measured ZMP along the push and angular momentum about the COG, variants overlaid.
+
+    (a) the measured ZMP (the controller's sensor-based ZMP) projected on the push direction; (b) the
+    angular momentum about the COG (simulator truth) about the horizontal axis perpendicular to the push,
+    with |L| thin and dotted and a marker where each run's |L| settles (push end + `am_decay_s`).
+    `window` limits the time axis (clipped to the logs).
+    """
+    u, axis = push_axes(direction_deg)
+    figure = _new_figure(9.0, 6.5)
+    ax_zmp, ax_am = figure.subplots(2, 1, sharex=True)
+    t_min, t_max = np.inf, -np.inf
+    for run, colour in zip(runs, REGULATOR_COLOURS, strict=False):
+        t = run.log["t"]
+        if len(t) == 0:
+            continue
+        t_min, t_max = min(t_min, float(t[0])), max(t_max, float(t[-1]))
+        ax_zmp.plot(t, run.log["zmp_measured"] @ u, color=colour, lw=1.2, label=run.label)
+        am = run.log["am_true"]
+        ax_am.plot(t, am @ axis, color=colour, lw=1.4, label=f"{run.label}: L about z×u")
+        ax_am.plot(t, np.linalg.norm(am, axis=1), color=colour, lw=0.8, ls=":", label=f"{run.label}: |L|")
+        if run.am_decay_s is not None:
+            ax_am.axvline(plot.push_end + run.am_decay_s, color=colour, lw=0.9, ls="--")
+    for ax in (ax_zmp, ax_am):
+        _shade_push(ax, plot)
+        ax.grid(alpha=0.3)
+    if window is not None and np.isfinite(t_min):
+        ax_am.set_xlim(max(window[0], t_min), min(window[1], t_max))
+    ax_zmp.set_ylabel("ZMP along push [m]")
+    ax_zmp.set_title("(a) measured ZMP along the push direction")
+    ax_zmp.legend(fontsize=8, loc="best")
+    ax_am.set_xlabel("time [s]")
+    ax_am.set_ylabel("L about COG [kg m²/s]")
+    ax_am.set_title("(b) angular momentum about the COG (true); dashed lines: |L| below 10 % of its peak for good")
+    ax_am.legend(fontsize=7, loc="best", ncol=2)
+    figure.suptitle(plot.title)
     figure.savefig(path)
     return path

@@ -1,0 +1,144 @@
+"""Estimation: COG Kalman filter (2)-(3), ZMP (4), the joint-torque wrench observer, contacts, closed loop."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from wbc_push.estimation import (
+    CogKalmanFilter,
+    ContactDetector,
+    JointTorqueWrenchObserver,
+    ground_wrench_from_ankle_ft,
+    quat_wxyz_to_matrix,
+    zmp_from_foot_wrenches,
+)
+from wbc_push.robot import standing_configuration
+from wbc_push.wbc.terms import compute_model_terms
+
+G = 9.81
+
+
+def _simulate_lipm(period: float, z0: float, steps: int):
+    """A LIPM, ẍ = ω² (x − p), balanced by a capture-point law for p around a moving target; fine steps."""
+    omega2 = G / z0
+    omega = np.sqrt(omega2)
+    x, xd = np.zeros(2), np.array([0.05, -0.03])
+    truth = []
+    for k in range(steps):
+        target = 0.03 * np.array([np.sin(2 * np.pi * 0.5 * k * period), np.cos(2 * np.pi * 0.3 * k * period)])
+        p = target + (x - target) + 1.5 * xd / omega  # ZMP ahead of the capture point: stable
+        for _ in range(10):
+            xdd = omega2 * (x - p)
+            xd = xd + xdd * period / 10
+            x = x + xd * period / 10
+        truth.append((x.copy(), xd.copy(), p.copy(), omega2 * (x - p)))
+    return truth
+
+
+def test_kalman_filter_converges_on_a_noisy_lipm():
+    period, z0 = 0.002, 0.66
+    rng = np.random.default_rng(0)
+    truth = _simulate_lipm(period, z0, 3000)
+    sigma = np.array([0.004, 0.01, 0.2])  # COG position, ZMP, COG acceleration measurement noise
+    Q = np.diag([1e-9, 1e-6, 1e-4])  # the model is exact here: little process noise
+    R = np.diag(sigma**2)
+    kf = CogKalmanFilter(period, z0, Q, R)
+    errors = []
+    raw = []
+    p_prev = truth[0][2]
+    for x, xd, p, xdd in truth:
+        meas_x = x + rng.normal(0, sigma[0], 2)
+        meas_p = p + rng.normal(0, sigma[1], 2)
+        meas_a = xdd + rng.normal(0, sigma[2], 2)
+        planned_rate = (p - p_prev) / period  # the virtual input: the ZMP rate a planner would know
+        p_prev = p
+        est = kf.update(meas_x, meas_p, meas_a, planned_rate)
+        errors.append((est[:, 0] - x, est[:, 1] - xd))
+        raw.append(meas_x - x)
+    pos_err = np.array([e[0] for e in errors])[500:]
+    vel_err = np.array([e[1] for e in errors])[500:]
+    assert np.sqrt(np.mean(pos_err**2)) < 0.5 * np.sqrt(np.mean(np.array(raw)[500:] ** 2))  # filters the noise
+    assert np.sqrt(np.mean(vel_err**2)) < 0.01
+
+
+def test_kalman_model_matrices_are_the_papers():
+    kf = CogKalmanFilter(0.005, 0.8, np.eye(3) * 1e-3, np.eye(3) * 1e-2)
+    w2 = G / 0.8
+    F = kf.kf.F[:3, :3]
+    assert F == pytest.approx(np.array([[1, 0.005, 0], [w2 * 0.005, 1, -w2 * 0.005], [0, 0, 1]]))
+    assert kf.kf.H[:3, :3] == pytest.approx(np.array([[1, 0, 0], [0, 0, 1], [w2, 0, -w2]]))
+    assert kf.kf.B[:3, 0] == pytest.approx([0, 0, 0.005])
+    assert np.all(kf.kf.F[:3, 3:] == 0)  # the two axes are independent
+
+
+def test_zmp_of_two_feet_is_eq4():
+    positions = np.array([[0.0, 0.1, 0.0], [0.2, -0.1, 0.0]])
+    rotations = np.array([np.eye(3), np.eye(3)])
+    # left: 100 N with its CoP 2 cm ahead (m_y = −0.02·100); right: 300 N with CoP at its origin
+    wrenches = np.array([[0, 0, 100, 0, -2.0, 0], [0, 0, 300, 0, 0, 0]], float)
+    zmp, grf = zmp_from_foot_wrenches(positions, rotations, wrenches)
+    expected_x = ((0.0 + 0.02) * 100 + 0.2 * 300) / 400
+    expected_y = (0.1 * 100 - 0.1 * 300) / 400
+    assert zmp == pytest.approx([expected_x, expected_y])
+    assert grf == pytest.approx([0, 0, 400])
+    # a foot rotated about z by 90°: its local m_y becomes a world −m_x... the CoP still lands where it is
+    Rz = quat_wxyz_to_matrix((np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)))
+    local = np.array([0, 0, 100, 0, -2.0, 0], float)  # CoP 2 cm along the foot's own x = world +y
+    zmp, _ = zmp_from_foot_wrenches(positions[:1], Rz[None], local[None])
+    assert zmp == pytest.approx([0.0, 0.12])
+    nan, _ = zmp_from_foot_wrenches(positions, rotations, np.zeros((2, 6)))
+    assert np.all(np.isnan(nan))
+
+
+def test_wrench_observer_recovers_a_known_wrench_on_the_static_model(g1):
+    model = g1.model
+    frames = tuple(f.sole_frame for f in g1.feet)
+    q = standing_configuration(g1)
+    q[7:] += 0.05 * np.random.default_rng(1).standard_normal(g1.n_joints)
+    q[7:] = np.clip(q[7:], g1.q_min, g1.q_max)
+    terms = compute_model_terms(model, model.createData(), q, np.zeros(model.nv), frames, ())
+    known = np.array([[5.0, -3.0, 140.0, 1.5, -2.0, 0.3], [-4.0, 2.0, 180.0, -1.0, 3.0, -0.2]])
+    jac = [terms.contacts[f].jacobian for f in frames]
+    tau = terms.nonlinear[6:] - sum(J[:, 6:].T @ f for J, f in zip(jac, known, strict=True))
+    observer = JointTorqueWrenchObserver(g1.n_joints, 0.002, cutoff_hz=1e6, damping=1e-9)
+    estimate = observer.update(terms, tau, jac)
+    assert estimate == pytest.approx(known, abs=1e-4)
+
+
+def test_ankle_ft_reading_is_compensated_for_the_foot_weight():
+    measured = np.array([0.0, 0.0, 160.0, 0.0, 0.0, 0.0])
+    ground = ground_wrench_from_ankle_ft(measured, 0.6, np.array([0.02, 0.0, 0.02]), np.eye(3))
+    assert ground[2] == pytest.approx(160.0 + 0.6 * G)
+    assert ground[4] == pytest.approx(-0.02 * 0.6 * G)  # the foot's weight ahead of the sole origin
+
+
+def test_contact_hysteresis():
+    det = ContactDetector(("left", "right"), on_force=50.0, off_force=20.0)
+    assert det.update({"left": 100.0, "right": 30.0}) == ("left", "right")  # 30 N: still on (above off)
+    assert det.update({"left": 100.0, "right": 10.0}) == ("left",)
+    assert det.update({"left": 100.0, "right": 40.0}) == ("left",)         # 40 N: not yet on again
+    assert det.update({"left": 100.0, "right": 60.0}) == ("left", "right")
+    with pytest.raises(ValueError):
+        ContactDetector(("left",), on_force=10.0, off_force=20.0)
+
+
+def test_state_estimate_tracks_truth_in_closed_loop(g1, tasks):
+    from wbc_push.controller import PushRecoveryController
+    from wbc_push.sim.simulation import Simulation
+
+    sim = Simulation(g1, tasks.sim)
+    ctrl = PushRecoveryController(g1, tasks, sim.control_period)
+    while sim.time < 0.6:
+        sim.apply(ctrl.step(sim.read_state()))
+        sim.step()
+    est = ctrl.last_info.estimate
+    assert est.q[:3] == pytest.approx(sim.pelvis_position(), abs=2e-3)
+    R_true = pin.Quaternion(*sim.data.xquat[sim.index.base_body]).toRotationMatrix()
+    R_est = pin.Quaternion(est.q[6], *est.q[3:6]).toRotationMatrix()
+    assert np.linalg.norm(pin.log3(R_true.T @ R_est)) < 1e-6
+    assert est.com[:2] == pytest.approx(sim.true_com()[:2], abs=2e-3)
+    assert est.zmp_measured == pytest.approx(sim.true_zmp(), abs=3e-3)
+    assert est.grf[2] == pytest.approx(g1.total_mass * G, rel=0.01)
+    assert est.stance == ("left", "right") and est.settled
