@@ -142,3 +142,20 @@ def test_state_estimate_tracks_truth_in_closed_loop(g1, tasks):
     assert est.zmp_measured == pytest.approx(sim.true_zmp(), abs=3e-3)
     assert est.grf[2] == pytest.approx(g1.total_mass * G, rel=0.01)
     assert est.stance == ("left", "right") and est.settled
+
+
+def test_kalman_switches_to_steady_state_without_changing_the_estimates():
+    period, z0 = 0.002, 0.66
+    truth = _simulate_lipm(period, z0, 1500)
+    rng = np.random.default_rng(5)
+    Q, R = np.diag([1e-9, 1e-6, 1e-4]), np.diag([0.004, 0.01, 0.2]) ** 2
+    steady, full = CogKalmanFilter(period, z0, Q, R), CogKalmanFilter(period, z0, Q, R)
+    full_steady_never = []
+    for x, _, p, xdd in truth:
+        z = (x + rng.normal(0, 0.004, 2), p + rng.normal(0, 0.01, 2), xdd + rng.normal(0, 0.2, 2))
+        a = steady.update(*z, np.zeros(2))
+        full.steady = False  # force full covariance updates every tick
+        b = full.update(*z, np.zeros(2))
+        full_steady_never.append(np.max(np.abs(a - b)))
+    assert steady.steady
+    assert max(full_steady_never) < 1e-6

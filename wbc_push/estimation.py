@@ -24,6 +24,7 @@ from wbc_push.types import RobotState
 from wbc_push.wbc.terms import ModelTerms, ModelTermsComputer
 
 GRAVITY = 9.81
+STEADY_GAIN_TOLERANCE = 1e-9   # relative change of the Kalman gain below which it is taken as converged
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -64,8 +65,8 @@ def zmp_from_foot_wrenches(sole_positions: np.ndarray, sole_rotations: np.ndarra
     p_i + (−M_iy, M_ix) / F_iz and the ZMP is Σ_i CoP_i F_iz / Σ_i F_iz (eq. (4): x_L + x_LCOP, etc.).
     Returns (zmp_xy, total ground force in the world); the ZMP is NaN when Σ F_z < min_normal_force.
     """
-    forces = np.einsum("kij,kj->ki", sole_rotations, wrenches[:, :3])
-    moments = np.einsum("kij,kj->ki", sole_rotations, wrenches[:, 3:])
+    forces = np.matmul(sole_rotations, wrenches[:, :3, None])[..., 0]
+    moments = np.matmul(sole_rotations, wrenches[:, 3:, None])[..., 0]
     fz = forces[:, 2]
     total = forces.sum(axis=0)
     if total[2] < min_normal_force:
@@ -102,9 +103,9 @@ class JointTorqueWrenchObserver:
         if self._v_prev is not None:
             generalised += terms.mass_matrix[-n:] @ ((v - self._v_prev) / self.period)
         self._v_prev = v.copy()
-        J = np.vstack([jac[:, -n:] for jac in jacobians])
+        J = np.concatenate([jac[:, -n:] for jac in jacobians])
         JJt = J @ J.T
-        JJt[np.diag_indices_from(JJt)] += self.damping
+        JJt.flat[:: JJt.shape[0] + 1] += self.damping
         raw = np.linalg.solve(JJt, J @ generalised).reshape(len(jacobians), 6)
         if self._wrenches is None:
             self._wrenches = raw
@@ -153,9 +154,11 @@ class CogKalmanFilter:
         self.kf.Q = np.kron(np.eye(2), process_cov)
         self.kf.R = np.kron(np.eye(2), sensor_cov)
         self.initialised = False
+        self.steady = False
 
     def reset(self) -> None:
         self.initialised = False
+        self.steady = False
 
     def update(self, com_xy: np.ndarray, zmp_xy: np.ndarray, com_acc_xy: np.ndarray,
                zmp_rate_xy: np.ndarray) -> np.ndarray:
@@ -165,9 +168,16 @@ class CogKalmanFilter:
             self.kf.x = np.array([[com_xy[0]], [0.0], [zmp_xy[0]], [com_xy[1]], [0.0], [zmp_xy[1]]])
             self.kf.P = self.kf.R[[0, 0, 1, 3, 3, 4], [0, 0, 1, 3, 3, 4]] * np.eye(6)
             self.initialised = True
+        elif self.steady:
+            self.kf.predict_steadystate(u=zmp_rate_xy.reshape(2, 1))
+            self.kf.update_steadystate(z)
         else:
+            gain = self.kf.K.copy()
             self.kf.predict(u=zmp_rate_xy.reshape(2, 1))
             self.kf.update(z)
+            # The model is linear and time-invariant: once the gain has converged, filterpy's steady-state
+            # updates give the same estimates without recomputing covariances every tick.
+            self.steady = bool(np.max(np.abs(self.kf.K - gain)) < STEADY_GAIN_TOLERANCE * np.max(np.abs(self.kf.K)))
         return self.kf.x.reshape(2, 3).copy()
 
 
@@ -298,10 +308,13 @@ class StateEstimator:
         velocity = np.array([pin.getFrameVelocity(model, data, fid, LWA).linear for fid in self._sole_ids])
         if self.anchors is None:
             self.anchors = relative - [0.0, 0.0, relative[:, 2].mean()]
-        stance_rows = [i for i, f in enumerate(self.feet) if f in self.stance]
-        n = len(stance_rows)
-        q[:3] = (self.anchors[stance_rows] - relative[stance_rows]).sum(axis=0) / n
-        v[:3] = R.T @ velocity[stance_rows].sum(axis=0) / -n
+        if len(self.stance) == len(self.feet):
+            q[:3] = (self.anchors - relative).mean(axis=0)
+            v[:3] = R.T @ -velocity.mean(axis=0)
+        else:
+            rows = [i for i, f in enumerate(self.feet) if f in self.stance]
+            q[:3] = (self.anchors[rows] - relative[rows]).mean(axis=0)
+            v[:3] = R.T @ -velocity[rows].mean(axis=0)
         terms = self.terms_computer.compute(q, v)
 
         rotations = np.array([terms.contacts[f].rotation for f in self._sole_frames])

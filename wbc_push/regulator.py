@@ -57,7 +57,13 @@ class AngularMomentumRegulator:
         self.momentum_cutoff_hz = momentum_cutoff_hz
         self.reset()
 
+    def _alpha(self, dt: float) -> float:
+        if dt != self._alpha_dt:
+            self._alpha_dt, self._alpha_value = dt, 1.0 - math.exp(-2.0 * math.pi * self.momentum_cutoff_hz * dt)
+        return self._alpha_value
+
     def reset(self) -> None:
+        self._alpha_dt, self._alpha_value = -1.0, 1.0
         self.angle = np.zeros(2)
         self.rate = np.zeros(2)
         self._momentum: np.ndarray | None = None
@@ -73,8 +79,7 @@ class AngularMomentumRegulator:
         if self._momentum is None:
             self._momentum = measured
         else:
-            alpha = 1.0 - math.exp(-2.0 * math.pi * self.momentum_cutoff_hz * dt)
-            self._momentum = self._momentum + alpha * (measured - self._momentum)
+            self._momentum = self._momentum + self._alpha(dt) * (measured - self._momentum)
         self.rate = self._momentum / g.inertia
         self.angle = np.clip(self.angle + dt * self.rate, -self.max_angle, self.max_angle)
         rate = -(g.damping * self.rate + g.stiffness * self.angle)

@@ -150,19 +150,17 @@ def plot_regulator_effect(runs: Sequence[RegulatorRun], plot: PushPlot, directio
     (a) the measured ZMP (the controller's sensor-based ZMP) projected on the push direction; (b) the
     angular momentum about the COG (simulator truth) about the horizontal axis perpendicular to the push,
     with |L| thin and dotted and a marker where each run's |L| settles (push end + `am_decay_s`).
-    `window` limits the time axis (clipped to the logs).
+    `window` = (start, end) plots only the ticks in that time span (so the axes scale to them).
     """
     u, axis = push_axes(direction_deg)
     figure = _new_figure(9.0, 6.5)
     ax_zmp, ax_am = figure.subplots(2, 1, sharex=True)
-    t_min, t_max = np.inf, -np.inf
     for run, colour in zip(runs, REGULATOR_COLOURS, strict=False):
         t = run.log["t"]
-        if len(t) == 0:
-            continue
-        t_min, t_max = min(t_min, float(t[0])), max(t_max, float(t[-1]))
-        ax_zmp.plot(t, run.log["zmp_measured"] @ u, color=colour, lw=1.2, label=run.label)
-        am = run.log["am_true"]
+        keep = np.ones(len(t), dtype=bool) if window is None else (t >= window[0]) & (t <= window[1])
+        t = t[keep]
+        ax_zmp.plot(t, run.log["zmp_measured"][keep] @ u, color=colour, lw=1.2, label=run.label)
+        am = run.log["am_true"][keep]
         ax_am.plot(t, am @ axis, color=colour, lw=1.4, label=f"{run.label}: L about z×u")
         ax_am.plot(t, np.linalg.norm(am, axis=1), color=colour, lw=0.8, ls=":", label=f"{run.label}: |L|")
         if run.am_decay_s is not None:
@@ -170,8 +168,6 @@ def plot_regulator_effect(runs: Sequence[RegulatorRun], plot: PushPlot, directio
     for ax in (ax_zmp, ax_am):
         _shade_push(ax, plot)
         ax.grid(alpha=0.3)
-    if window is not None and np.isfinite(t_min):
-        ax_am.set_xlim(max(window[0], t_min), min(window[1], t_max))
     ax_zmp.set_ylabel("ZMP along push [m]")
     ax_zmp.set_title("(a) measured ZMP along the push direction")
     ax_zmp.legend(fontsize=8, loc="best")
