@@ -1,0 +1,69 @@
+"""Stepping laws (9), (10), the delay-aware target and step limits, against hand-computed values."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from wbc_push.stepping import (
+    StepLimits,
+    capture_step,
+    delay_aware_target,
+    limit_step,
+    orbital_energy,
+    plan_capture_steps,
+)
+
+G = 9.81
+
+
+def test_orbital_energy_by_hand():
+    # ½·0.4² − 9.81/(2·0.8)·0.1² = 0.08 − 0.0613125
+    assert orbital_energy(0.1, 0.4, 0.0, 0.8) == pytest.approx(0.08 - 0.0613125)
+
+
+def test_capture_step_zeroes_the_energy():
+    x, xd, z0 = 0.02, 0.3, 0.66
+    p = capture_step(x, xd, z0)
+    assert p == pytest.approx(0.02 + 0.3 * math.sqrt(0.66 / G))
+    assert orbital_energy(x, xd, p, z0) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_delay_aware_target_matches_a_lipm_rollout():
+    """Roll the LIPM out about support p for T: the capture point it reaches is ξ_td."""
+    z0, p, T = 0.66, 0.0, 0.25
+    omega = math.sqrt(G / z0)
+    x, xd = 0.03, 0.25
+    xi = x + xd / omega
+    dt = 1e-5
+    for _ in range(round(T / dt)):
+        xdd = omega**2 * (x - p)
+        xd += xdd * dt
+        x += xd * dt
+    rolled = x + xd / omega
+    assert delay_aware_target(np.array([xi]), np.array([p]), omega, T)[0] == pytest.approx(rolled, rel=1e-3)
+
+
+def test_step_limits_respected_and_no_crossing():
+    limits = StepLimits(max_length=0.3, min_width=0.15, max_width=0.35)
+    stance = np.array([0.0, -0.1])  # right foot; the left one swings (+1)
+    assert limit_step(np.array([0.8, 0.05]), stance, +1.0, limits) == pytest.approx([0.3, 0.05])
+    # a target across the stance foot is pulled back to the minimum width on the swing side
+    assert limit_step(np.array([0.1, -0.3]), stance, +1.0, limits) == pytest.approx([0.1, 0.05])
+    assert limit_step(np.array([0.1, 0.5]), stance, +1.0, limits) == pytest.approx([0.1, 0.25])
+
+
+def test_several_steps_when_one_is_not_enough():
+    z0 = 0.66
+    omega = math.sqrt(G / z0)
+    limits = StepLimits(max_length=0.25, min_width=0.15, max_width=0.35)
+    small = plan_capture_steps(np.array([0.0, 0.0]), np.array([0.2, 0.0]), np.array([0.0, -0.1]),
+                               np.array([0.0, -0.1]), +1.0, omega, 0.2, 0.4, limits)
+    large = plan_capture_steps(np.array([0.0, 0.0]), np.array([1.2, 0.0]), np.array([0.0, -0.1]),
+                               np.array([0.0, -0.1]), +1.0, omega, 0.2, 0.4, limits)
+    assert len(small) == 1 and len(large) > 1
+    for a, b in zip([np.array([0.0, -0.1]), *large[:-1]], large, strict=True):
+        assert abs(b[0] - a[0]) <= limits.max_length + 1e-9
+        assert limits.min_width - 1e-9 <= abs(b[1] - a[1]) <= limits.max_width + 1e-9

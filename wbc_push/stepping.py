@@ -1,0 +1,82 @@
+"""Stepping control, paper §II.C: orbital energy (9), the capture step (10), and where we go further.
+
+Per horizontal axis, with ω = √(g / z0):
+
+    (9)   E_LIP = ½ ẋ² − g / (2 z0) (x − x_sup)²
+    (10)  x_new_sup = x + ẋ √(z0 / g)                 (E_LIP = 0 after the step: the COG comes to rest)
+
+(10) is the instantaneous capture point ξ = x + ẋ / ω. A step lands only after the swing time still left,
+T_remaining, during which the DCM keeps diverging from the current support point p:
+
+    ξ_td = p + (ξ − p) e^{ω T_remaining}           (the delay-aware target)
+
+Step targets are limited by the robot file's maximum step length and a lateral band that keeps the feet
+from crossing; when one step cannot reach ξ_td, more steps follow (`plan_capture_steps`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+GRAVITY = 9.81
+
+
+def orbital_energy(x: float, xd: float, x_support: float, cog_height: float, gravity: float = GRAVITY) -> float:
+    """Eq. (9): the LIPM's orbital energy about the support point."""
+    return 0.5 * xd * xd - gravity / (2.0 * cog_height) * (x - x_support) ** 2
+
+
+def capture_step(x: np.ndarray | float, xd: np.ndarray | float, cog_height: float,
+                 gravity: float = GRAVITY) -> np.ndarray | float:
+    """Eq. (10): the support position that brings the orbital energy to zero (the capture point)."""
+    return x + xd * math.sqrt(cog_height / gravity)
+
+
+def delay_aware_target(xi: np.ndarray, support: np.ndarray, omega: float, time_remaining: float) -> np.ndarray:
+    """ξ_td = p + (ξ − p) e^{ω T_remaining}: where the capture point will be when the swing foot lands."""
+    return support + (xi - support) * math.exp(omega * max(time_remaining, 0.0))
+
+
+@dataclass(frozen=True)
+class StepLimits:
+    """Reachable footholds relative to the stance foot, in the stance foot's heading frame."""
+
+    max_length: float        # |Δx|
+    min_width: float         # lateral distance to the stance foot, toward the swing side
+    max_width: float
+
+
+def limit_step(target: np.ndarray, stance: np.ndarray, swing_side: float, limits: StepLimits) -> np.ndarray:
+    """Clamp a foothold (x, y) to the limits; `swing_side` is +1 when the swing foot is the left one.
+
+    The lateral band is on the swing side of the stance foot: the legs never cross.
+    """
+    dx = float(np.clip(target[0] - stance[0], -limits.max_length, limits.max_length))
+    lateral = swing_side * (target[1] - stance[1])
+    lateral = float(np.clip(lateral, limits.min_width, limits.max_width))
+    return np.array([stance[0] + dx, stance[1] + swing_side * lateral])
+
+
+def plan_capture_steps(com: np.ndarray, com_velocity: np.ndarray, support: np.ndarray, stance_foot: np.ndarray,
+                       swing_side: float, omega: float, time_remaining: float, step_time: float,
+                       limits: StepLimits, max_steps: int = 4) -> list[np.ndarray]:
+    """Footholds (x, y) that capture the LIPM, alternating feet, each within the limits.
+
+    The first lands at the delay-aware target (clamped); if the clamped step leaves the capture point
+    outside reach, the DCM is propagated over the next step time about the new support, and so on.
+    """
+    xi = com + com_velocity / omega
+    target = delay_aware_target(xi, support, omega, time_remaining)
+    steps: list[np.ndarray] = []
+    stance, side = stance_foot.copy(), swing_side
+    for _ in range(max_steps):
+        foot = limit_step(target, stance, side, limits)
+        steps.append(foot)
+        if np.allclose(foot, target, atol=1e-6) or np.linalg.norm(target - foot) < 1e-3:
+            break
+        target = delay_aware_target(target, foot, omega, step_time)
+        stance, side = foot, -side
+    return steps
