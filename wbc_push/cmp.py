@@ -87,6 +87,11 @@ class PushMonitor:
         self._direction: float | None = None
         self.detections = 0
 
+    def set_thresholds(self, threshold: float, release_threshold: float) -> None:
+        if not 0.0 < release_threshold < threshold:
+            raise ValueError(f"push monitor needs 0 < release < threshold, got {release_threshold}, {threshold}")
+        self.threshold, self.release_threshold = threshold, release_threshold
+
     def idle(self) -> PushState:
         """The state reported while the monitor is not yet looking (estimator warm-up)."""
         return PushState(False, None, PushClass.NONE, 0.0, None)

@@ -16,6 +16,7 @@ import numpy as np
 
 from wbc_push.cmp import PushMonitor, PushState, cmp_position, cog_moment
 from wbc_push.estimation import EstimatedState, StateEstimator, yaw_rotation
+from wbc_push.gait import GaitParameters, GaitPlayer, plan_footsteps, walking_pattern
 from wbc_push.regulator import AngularMomentumRegulator, ImpedanceGains, RegulatorOutput
 from wbc_push.robot import RobotSpec
 from wbc_push.taskfile import TaskConfig
@@ -92,7 +93,7 @@ class JointPDController:
 
 
 class PushRecoveryController:
-    """Whole-body push-recovery controller (double-support balance in this version)."""
+    """Whole-body push-recovery controller: balance, walking from a pattern, push sensing and regulation."""
 
     def __init__(self, robot: RobotSpec, tasks: TaskConfig, control_period: float | None = None,
                  regulator: bool = True) -> None:
@@ -100,7 +101,6 @@ class PushRecoveryController:
         self.control_period = control_period or 1.0 / robot.control_rate_hz
         self.model = robot.model
         self.qp = WholeBodyQP(robot, tasks.wbc)
-        self.planned_stance = tuple(f.name for f in robot.feet)
         self.estimator = StateEstimator(robot, tasks.estimation, self.control_period, self.qp.contact_frames,
                                         self.qp.orientation_frames)
         pm = tasks.push_monitor
@@ -109,8 +109,8 @@ class PushRecoveryController:
         self.regulator = AngularMomentumRegulator(
             ImpedanceGains.from_frequency(rc.inertia, rc.natural_frequency_hz, rc.damping_ratio), rc.max_angle,
             rc.momentum_cutoff_hz) if regulator else None
-        if self.regulator is None:
-            self.qp.angular_momentum.weight = 0.0  # the regulator is the angular-momentum task's only source
+        self._momentum_weight = self.qp.angular_momentum.weight
+        self.qp.angular_momentum.weight = 0.0  # the regulator is the angular-momentum task's only source
         self.reset()
 
     def reset(self) -> None:
@@ -124,6 +124,59 @@ class PushRecoveryController:
         self._last_tau = np.zeros(self.robot.n_joints)
         self._targets_set = False
         self.last_info: TickInfo | None = None
+        self.gait: GaitPlayer | None = None
+        self._walk_request: int | None = None
+        self._zmp_rate_reference: np.ndarray | None = None
+        self._regulating_since: float | None = None
+        self._released_at: float | None = None
+        self.qp.angular_momentum.weight = 0.0
+        self.steps_taken = 0
+        self.planned_stance = tuple(f.name for f in self.robot.feet)
+        for task in self.qp.swing.values():
+            task.active = False
+
+    def walk(self, n_steps: int) -> None:
+        """Walk `n_steps` steps forward with the task file's gait, starting at the next tick, then stop."""
+        if n_steps < 1:
+            raise ValueError(f"need at least one step, got {n_steps}")
+        self._walk_request = n_steps
+
+    @property
+    def walking(self) -> bool:
+        return self.gait is not None or self._walk_request is not None
+
+    def _start_walking(self, est: EstimatedState) -> None:
+        g = self.tasks.gait
+        params = GaitParameters(g.step_length, g.step_width, g.single_support, g.double_support, g.swing_height,
+                                self.robot.nominal_cog_height)
+        offsets = {f.name: (self._heading @ np.array([*f.sole_polygon.mean(axis=0), 0.0]))[:2]
+                   for f in self.robot.feet}
+        centres = {f.name: est.sole_positions[f.name][:2] + offsets[f.name] for f in self.robot.feet}
+        steps = plan_footsteps(centres["left"], centres["right"], self._walk_request, params)
+        pattern = walking_pattern(centres["left"], centres["right"], steps, params, self.control_period,
+                                  g.initial_double_support, g.final_double_support)
+        self.gait = GaitPlayer(pattern, est.t, offsets).with_swing_height(g.swing_height)
+        self._walk_request = None
+
+    def _follow_gait(self, est: EstimatedState) -> np.ndarray | None:
+        """Set the COG, stance and swing-foot targets from the pattern; returns the planned ZMP rate."""
+        if self._walk_request is not None and est.settled:
+            self._start_walking(est)
+        if self.gait is None:
+            return None
+        ref = self.gait.reference(est.t)
+        z = self.qp.com.target[2]
+        self.qp.com.set_target(np.array([*ref.com, z]), np.array([*ref.com_velocity, 0.0]),
+                               np.array([*ref.com_acceleration, 0.0]))
+        self.planned_stance = ref.stance
+        for name, task in self.qp.swing.items():
+            task.active = name == ref.swing
+            if task.active:
+                task.set_target(ref.swing_position, ref.swing_velocity, ref.swing_acceleration, self._heading)
+        self.steps_taken = ref.steps_done
+        if ref.finished:
+            self.gait = None
+        return ref.zmp_rate
 
     def _set_targets(self, est: EstimatedState, terms_rotation: np.ndarray) -> None:
         centres = []
@@ -159,7 +212,7 @@ class PushRecoveryController:
         self._last_t = state.t
 
         try:
-            est = self.estimator.update(state)
+            est = self.estimator.update(state, self._zmp_rate_reference)
         except ValueError as exc:
             self.stats.invalid_inputs += 1
             return self._safe(state, f"invalid sensor data: {exc}")
@@ -167,6 +220,7 @@ class PushRecoveryController:
         self.qp.com.set_measurement(est.com, est.com_velocity)
         if not self._targets_set:
             self._set_targets(est, terms.orientations[self.robot.base_link].rotation)
+        self._zmp_rate_reference = self._follow_gait(est)
         cmp, moment, push, regulated = self._sense_push(est)
         # The QP keeps the planned contacts (both feet while standing); the estimator's detected contacts
         # only decide which feet anchor the kinematics.
@@ -197,11 +251,31 @@ class PushRecoveryController:
             moment = cog_moment(com, zmp, force)
         else:  # no ground reaction (flight): no CMP, no moment
             cmp, moment = zmp.copy(), np.zeros(2)
+        pm = self.tasks.push_monitor
+        if self.gait is not None:
+            self.push_monitor.set_thresholds(pm.walking_threshold, pm.walking_release_threshold)
+        else:
+            self.push_monitor.set_thresholds(pm.threshold, pm.release_threshold)
         push = self.push_monitor.update(est.t, cmp, zmp) if est.settled else self.push_monitor.idle()
         if self.regulator is None:
             return cmp, moment, push, None
+        # As in the paper, the regulator is enabled when a push is detected; it stays on for `hold_s` after
+        # the push state clears, while the momentum the push left decays.
+        if push.pushed:
+            if self._regulating_since is None:
+                self.regulator.reset()
+            self._regulating_since, self._released_at = est.t, None
+        elif self._regulating_since is not None:
+            self._released_at = self._released_at if self._released_at is not None else est.t
+            if est.t - self._released_at > self.tasks.regulator.hold:
+                self._regulating_since = None
+                self.qp.angular_momentum.weight = 0.0
+                self.qp.torso.set_target(self._heading)
+        if self._regulating_since is None:
+            return cmp, moment, push, None
         momentum = est.terms.momentum[3:]
         out = self.regulator.update(self.control_period, momentum, moment)
+        self.qp.angular_momentum.weight = self._momentum_weight
         self.qp.angular_momentum.set_target(momentum, out.momentum_rate)
         roll, pitch = out.angle
         self.qp.torso.set_target(self._heading @ rotation_roll_pitch(roll, pitch))

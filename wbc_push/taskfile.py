@@ -36,8 +36,9 @@ class WbcConfig:
     torso_orientation: PDTask
     pelvis_orientation: PDTask
     posture: PDTask
+    swing_foot: PDTask                # 6 gains: position xyz, orientation xyz
     acceleration_weight: float
-    wrench_weight: float
+    wrench_weight: np.ndarray        # per sole-wrench component (f_x, f_y, f_z, m_x, m_y, m_z)
 
 
 @dataclass(frozen=True)
@@ -91,6 +92,8 @@ class PushMonitorConfig:
     threshold: float              # eq. (8) x_thre on ‖CMP − ZMP‖
     release_threshold: float
     min_duration: float
+    walking_threshold: float      # while walking the pelvis IMU's acceleration strays further from the COG's
+    walking_release_threshold: float
 
 
 @dataclass(frozen=True)
@@ -100,6 +103,18 @@ class RegulatorConfig:
     damping_ratio: float
     max_angle: float              # the upper-body angle target is clipped to ± this
     momentum_cutoff_hz: float     # low-pass on the measured angular momentum
+    hold: float                   # stays enabled this long after the push state clears
+
+
+@dataclass(frozen=True)
+class GaitConfig:
+    step_length: float
+    step_width: float
+    single_support: float
+    double_support: float
+    swing_height: float
+    initial_double_support: float
+    final_double_support: float
 
 
 @dataclass(frozen=True)
@@ -111,6 +126,7 @@ class TaskConfig:
     estimation: EstimationConfig
     push_monitor: PushMonitorConfig
     regulator: RegulatorConfig
+    gait: GaitConfig
 
 
 def _pd_task(sec: Section, dim: int) -> PDTask:
@@ -127,10 +143,31 @@ def _pd_task(sec: Section, dim: int) -> PDTask:
     return PDTask(sec.number("weight", low=0.0), gain("kp"), gain("kd"))
 
 
+def _merged(base: dict, override: dict) -> dict:
+    out = dict(base)
+    for key, value in override.items():
+        out[key] = _merged(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def _read_with_extends(path: Path, seen: tuple[Path, ...] = ()) -> dict:
+    """A task file may start with `extends = "<name>"`: its tables override that file's, key by key."""
+    data = load_toml(path)
+    parent = data.pop("extends", None)
+    if parent is None:
+        return data
+    if not isinstance(parent, str):
+        raise ConfigError(path, "extends", "the name of another task file", parent)
+    parent_path = resolve_data_file("tasks", parent)
+    if parent_path.resolve() in seen:
+        raise ConfigError(path, "extends", "a chain of task files without a cycle", parent)
+    return _merged(_read_with_extends(parent_path, (*seen, path.resolve())), data)
+
+
 def load_tasks(name_or_path: str = "default") -> TaskConfig:
     """Load and validate `tasks/<name>.toml` (or a path to a task file)."""
     path = resolve_data_file("tasks", name_or_path)
-    root = Section(path, load_toml(path))
+    root = Section(path, _read_with_extends(path))
     w = root.section("wbc")
     solver = w.string("solver")
     if solver not in SOLVERS_NATIVE:
@@ -155,8 +192,9 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         torso_orientation=_pd_task(w.section("torso_orientation"), 3),
         pelvis_orientation=_pd_task(w.section("pelvis_orientation"), 3),
         posture=_pd_task(w.section("posture"), 1),
+        swing_foot=_pd_task(w.section("swing_foot"), 6),
         acceleration_weight=reg.number("acceleration_weight", low=0.0),
-        wrench_weight=reg.number("wrench_weight", low=0.0),
+        wrench_weight=reg.array("wrench_weight", (6,)),
     )
     s = root.section("sim")
     noise = SensorNoise()
@@ -205,14 +243,28 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
     )
     pm = root.section("push_monitor")
     threshold = pm.number("threshold_m", low=1e-4, high=1.0)
+    walking = pm.number("walking_threshold_m", low=1e-4, high=1.0)
     push_monitor = PushMonitorConfig(threshold, pm.number("release_threshold_m", low=1e-5, high=threshold),
-                                     pm.number("min_duration_s", low=0.0, high=1.0))
-    if not push_monitor.release_threshold < threshold:
-        raise ConfigError(path, "push_monitor.release_threshold_m", f"a number below threshold_m ({threshold})",
-                          push_monitor.release_threshold)
+                                     pm.number("min_duration_s", low=0.0, high=1.0), walking,
+                                     pm.number("walking_release_threshold_m", low=1e-5, high=walking))
+    for key, on, off in (("release_threshold_m", threshold, push_monitor.release_threshold),
+                         ("walking_release_threshold_m", walking, push_monitor.walking_release_threshold)):
+        if not off < on:
+            raise ConfigError(path, f"push_monitor.{key}", f"a number below its threshold ({on})", off)
     rg = root.section("regulator")
     regulator = RegulatorConfig(
         inertia=rg.number("inertia_kgm2", low=1e-3), natural_frequency_hz=rg.number("natural_frequency_hz", low=0.01),
         damping_ratio=rg.number("damping_ratio", low=0.0), max_angle=rg.number("max_angle_rad", low=0.0, high=1.5),
-        momentum_cutoff_hz=rg.number("momentum_cutoff_hz", low=0.1, high=1000.0))
-    return TaskConfig(path, wbc, sim, trial, estimation, push_monitor, regulator)
+        momentum_cutoff_hz=rg.number("momentum_cutoff_hz", low=0.1, high=1000.0),
+        hold=rg.number("hold_s", low=0.0, high=60.0))
+    gs = root.section("gait")
+    gait = GaitConfig(
+        step_length=gs.number("step_length_m", low=0.0, high=1.0),
+        step_width=gs.number("step_width_m", low=0.05, high=1.0),
+        single_support=gs.number("single_support_s", low=0.1, high=20.0),
+        double_support=gs.number("double_support_s", low=0.0, high=20.0),
+        swing_height=gs.number("swing_height_m", low=0.0, high=0.3),
+        initial_double_support=gs.number("initial_double_support_s", low=0.1, high=20.0),
+        final_double_support=gs.number("final_double_support_s", low=0.1, high=20.0),
+    )
+    return TaskConfig(path, wbc, sim, trial, estimation, push_monitor, regulator, gait)

@@ -20,7 +20,7 @@ import numpy as np
 from wbc_push.robot import FootSpec, RobotSpec
 from wbc_push.taskfile import WbcConfig
 from wbc_push.wbc.solvers import INFINITY, QpProblem, make_solver
-from wbc_push.wbc.tasks import AngularMomentumTask, ComTask, OrientationTask, PostureTask
+from wbc_push.wbc.tasks import AngularMomentumTask, ComTask, OrientationTask, PostureTask, SwingFootTask
 from wbc_push.wbc.terms import ModelTerms
 
 BASE_DOFS = 6
@@ -99,8 +99,11 @@ class WholeBodyQP:
                                       config.pelvis_orientation.kp, config.pelvis_orientation.kd)
         self.posture = PostureTask(config.posture.weight, float(config.posture.kp[0]), float(config.posture.kd[0]))
         self.posture.set_target(robot.q_standing)
+        swing = config.swing_foot
+        self.swing = {foot.name: SwingFootTask(foot.sole_frame, swing.weight, swing.kp, swing.kd)
+                      for foot in robot.feet}
         self.dense_tasks = [self.com, self.angular_momentum, self.torso, self.pelvis]
-        n_task_rows = 12  # COG 3, angular momentum 3, two orientations 3 each
+        n_task_rows = 12 + 6 * len(self.swing)  # COG 3, angular momentum 3, two orientations, swing feet 6
         self._task_rows = np.zeros((n_task_rows, self.nv))
         self._task_targets = np.zeros(n_task_rows)
         self._task_weights = np.zeros(n_task_rows)
@@ -154,7 +157,7 @@ class WholeBodyQP:
             upper[row: row + W.shape[0]] = w
             row += W.shape[0]
         H0 = np.diag(np.concatenate([np.full(nv, self.config.acceleration_weight),
-                                     np.full(nx - nv, self.config.wrench_weight)]))
+                                     np.tile(self.config.wrench_weight, len(stance))]))
         n_eq = BASE_DOFS + WRENCH * len(stance)
         layout = _Layout(nx, C, lower, upper, H0, np.zeros((n_eq, nx)), np.zeros((n_eq - BASE_DOFS, nv)),
                          np.zeros(n_eq - BASE_DOFS), np.full(nx, -INFINITY), np.full(nx, INFINITY))
@@ -172,16 +175,17 @@ class WholeBodyQP:
         # All dense tasks at once: H += Aᵀ W A, g −= Aᵀ W b.
         A_tasks, b_tasks, w_tasks = self._task_rows, self._task_targets, self._task_weights
         row = 0
-        for task in self.dense_tasks:
+        swinging = [task for name, task in self.swing.items() if task.active and name not in stance]
+        for task in (*self.dense_tasks, *swinging):
             A_task, b_task = task.rows(terms)
             k = b_task.shape[0]
             A_tasks[row: row + k] = A_task
             b_tasks[row: row + k] = b_task
             w_tasks[row: row + k] = task.weight
             row += k
-        WA_t = A_tasks.T * w_tasks
-        H[:nv, :nv] += WA_t @ A_tasks
-        g[:nv] -= WA_t @ b_tasks
+        WA_t = A_tasks[:row].T * w_tasks[:row]
+        H[:nv, :nv] += WA_t @ A_tasks[:row]
+        g[:nv] -= WA_t @ b_tasks[:row]
 
         jac = layout.jacobian
         drift = layout.drift

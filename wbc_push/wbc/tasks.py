@@ -131,3 +131,41 @@ class PostureTask(_WeightedTask):
         joints = _joint_indices(H.shape[0], n)
         H[joints, joints] += self.weight
         g[-n:] -= self.weight * (self.kp * (self.target - terms.q[-n:]) - self.kd * terms.v[-n:])
+
+
+@dataclass
+class SwingFootTask(_WeightedTask):
+    """A sole frame's pose (swing foot): p̈ = p̈* + Kp (p* − p) + Kd (ṗ* − ṗ), ω̇ = Kp log(R* Rᵀ) − Kd ω.
+
+    Built from the frame's LOCAL Jacobian and drift (the contact terms): world rows are R J, and the
+    classical linear drift adds ω × v to the spatial one.
+    """
+
+    frame: str
+    weight: float
+    kp: np.ndarray
+    kd: np.ndarray
+    active: bool = False
+    position: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    acceleration: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+    def set_target(self, position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray,
+                   rotation: np.ndarray) -> None:
+        self.position, self.velocity, self.acceleration = position, velocity, acceleration
+        self.rotation = rotation
+
+    def rows(self, terms: ModelTerms) -> tuple[np.ndarray, np.ndarray]:
+        c = terms.contacts[self.frame]
+        R, J = c.rotation, c.jacobian
+        local_velocity = J @ terms.v
+        linear, angular = local_velocity[:3], local_velocity[3:]
+        A = np.vstack([R @ J[:3], R @ J[3:]])
+        drift = np.concatenate([R @ (c.drift[:3] + np.cross(angular, linear)), R @ c.drift[3:]])
+        velocity = np.concatenate([R @ linear, R @ angular])
+        linear_desired = (self.acceleration + self.kp[:3] * (self.position - c.translation)
+                          + self.kd[:3] * (self.velocity - velocity[:3]))
+        angular_desired = self.kp[3:] * pin.log3(self.rotation @ R.T) - self.kd[3:] * velocity[3:]
+        desired = np.concatenate([linear_desired, angular_desired])
+        return A, desired - drift

@@ -1,0 +1,228 @@
+"""Walking patterns from footsteps: a DCM/LIPM COG trajectory whose ZMP stays in the support polygon, and
+smooth swing-foot trajectories (paper §II.C's walking pattern generator).
+
+The ZMP reference sits at the stance sole's centre during single support and moves linearly from one
+sole to the next during double support. With ω = √(g/z0), the divergent component of motion ξ = c + ċ/ω
+obeys ξ̇ = ω (ξ − p); it is integrated backwards from rest at the last ZMP (exact per sample for a ZMP
+held over the sample), and the COG follows forwards, ċ = ω (ξ − c). Then c̈ = ω² (c − p): the LIPM holds.
+
+Swing feet move with a quintic blend horizontally (zero velocity and acceleration at lift-off and
+touch-down) and a 64 τ³ (1 − τ)³ bump vertically (peak `swing_height` at mid-swing, zero velocity at both
+ends).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+GRAVITY = 9.81
+
+
+@dataclass(frozen=True)
+class GaitParameters:
+    step_length: float
+    step_width: float          # lateral distance between the feet's sole centres
+    single_support: float      # s
+    double_support: float      # s
+    swing_height: float        # m
+    cog_height: float          # z0 of the LIPM
+
+
+@dataclass(frozen=True)
+class Footstep:
+    side: str                  # "left" or "right": the foot that lands here
+    position: np.ndarray       # sole centre (x, y), world
+
+
+@dataclass(frozen=True)
+class Phase:
+    """One interval of the pattern: double support (both feet) or single support with one swing foot."""
+
+    start: float
+    duration: float
+    stance: tuple[str, ...]
+    swing: str | None = None
+    swing_from: np.ndarray | None = None
+    swing_to: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class WalkingPattern:
+    period: float
+    times: np.ndarray          # (N,)
+    zmp: np.ndarray            # (N, 2)
+    zmp_rate: np.ndarray       # (N, 2)
+    com: np.ndarray            # (N, 2)
+    com_velocity: np.ndarray   # (N, 2)
+    com_acceleration: np.ndarray
+    phases: tuple[Phase, ...]
+    footsteps: tuple[Footstep, ...]
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1])
+
+    def index(self, t: float) -> int:
+        return int(min(max(round(t / self.period), 0), len(self.times) - 1))
+
+    def phase_at(self, t: float) -> Phase:
+        for phase in self.phases:
+            if t < phase.start + phase.duration - 1e-12:
+                return phase
+        return self.phases[-1]
+
+
+def quintic_blend(tau: float) -> tuple[float, float, float]:
+    """s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ and its first two derivatives in τ."""
+    tau = min(max(tau, 0.0), 1.0)
+    s = tau**3 * (10 - 15 * tau + 6 * tau * tau)
+    ds = 30 * tau * tau * (1 - tau) ** 2
+    dds = 60 * tau * (1 - tau) * (1 - 2 * tau)
+    return s, ds, dds
+
+
+def swing_bump(tau: float) -> tuple[float, float, float]:
+    """b(τ) = 64 τ³ (1 − τ)³ (peak 1 at τ = ½) and its first two derivatives in τ."""
+    tau = min(max(tau, 0.0), 1.0)
+    b = 64 * tau**3 * (1 - tau) ** 3
+    db = 192 * tau * tau * (1 - tau) ** 2 * (1 - 2 * tau)
+    ddb = 384 * tau * (1 - tau) * (1 - 5 * tau + 5 * tau * tau)
+    return b, db, ddb
+
+
+def swing_trajectory(start: np.ndarray, end: np.ndarray, height: float, duration: float,
+                     t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Swing sole position, velocity, acceleration (3-D) at time t into a swing from start to end (x, y, z)."""
+    tau = t / duration
+    s, ds, dds = quintic_blend(tau)
+    b, db, ddb = swing_bump(tau)
+    delta = end - start
+    pos = start + delta * s + np.array([0.0, 0.0, height * b])
+    vel = (delta * ds + np.array([0.0, 0.0, height * db])) / duration
+    acc = (delta * dds + np.array([0.0, 0.0, height * ddb])) / duration**2
+    return pos, vel, acc
+
+
+def plan_footsteps(left: np.ndarray, right: np.ndarray, n_steps: int, params: GaitParameters,
+                   first: str = "left") -> list[Footstep]:
+    """`n_steps` steps forward (+x) from the feet's sole centres, alternating from `first`, then a closing
+    step that brings the trailing foot beside the leading one. Each step lands `step_length` ahead of the
+    other foot, `step_width` apart laterally."""
+    positions = {"left": np.asarray(left, float)[:2].copy(), "right": np.asarray(right, float)[:2].copy()}
+    mid_y = 0.5 * (positions["left"][1] + positions["right"][1])
+    lateral = {"left": mid_y + 0.5 * params.step_width, "right": mid_y - 0.5 * params.step_width}
+    steps = []
+    side = first
+    for _ in range(n_steps):
+        target = np.array([positions[_other(side)][0] + params.step_length, lateral[side]])
+        steps.append(Footstep(side, target))
+        positions[side] = target
+        side = _other(side)
+    steps.append(Footstep(side, np.array([positions[_other(side)][0], lateral[side]])))
+    return steps
+
+
+def _other(side: str) -> str:
+    return "right" if side == "left" else "left"
+
+
+def walking_pattern(left: np.ndarray, right: np.ndarray, footsteps: list[Footstep], params: GaitParameters,
+                    period: float, initial_double_support: float = 0.6,
+                    final_double_support: float = 1.0, gravity: float = GRAVITY) -> WalkingPattern:
+    """The COG/ZMP pattern and phases (time from 0) for walking through `footsteps` from the feet's sole
+    centres `left`, `right`, starting and ending at rest."""
+    omega = math.sqrt(gravity / params.cog_height)
+    feet = {"left": np.asarray(left, float)[:2].copy(), "right": np.asarray(right, float)[:2].copy()}
+    phases: list[Phase] = []
+    zmp_knots: list[tuple[float, np.ndarray]] = []
+    t = 0.0
+    centre = 0.5 * (feet["left"] + feet["right"])
+    zmp_knots.append((t, centre.copy()))
+    # initial double support: shift the ZMP onto the first stance foot
+    first_stance = _other(footsteps[0].side)
+    phases.append(Phase(t, initial_double_support, ("left", "right")))
+    t += initial_double_support
+    zmp_knots.append((t, feet[first_stance].copy()))
+    for i, step in enumerate(footsteps):
+        stance = _other(step.side)
+        start3 = np.array([*feet[step.side], 0.0])
+        end3 = np.array([*step.position, 0.0])
+        phases.append(Phase(t, params.single_support, (stance,), step.side, start3, end3))
+        t += params.single_support
+        zmp_knots.append((t, feet[stance].copy()))
+        feet[step.side] = step.position.copy()
+        last = i == len(footsteps) - 1
+        ds = final_double_support if last else params.double_support
+        phases.append(Phase(t, ds, ("left", "right")))
+        t += ds
+        target = 0.5 * (feet["left"] + feet["right"]) if last else feet[step.side].copy()
+        zmp_knots.append((t, target))
+    end = t
+    times = np.arange(0.0, end + 1e-9, period)
+    knot_t = np.array([k[0] for k in zmp_knots])
+    knot_p = np.array([k[1] for k in zmp_knots])
+    zmp = np.column_stack([np.interp(times, knot_t, knot_p[:, i]) for i in range(2)])
+    decay = math.exp(-omega * period)
+    dcm = np.empty_like(zmp)
+    dcm[-1] = zmp[-1]
+    for k in range(len(times) - 2, -1, -1):
+        dcm[k] = zmp[k] + (dcm[k + 1] - zmp[k]) * decay
+    com = np.empty_like(zmp)
+    com[0] = centre
+    for k in range(len(times) - 1):
+        com[k + 1] = dcm[k] + (com[k] - dcm[k]) * decay
+    com_velocity = omega * (dcm - com)
+    com_acceleration = omega**2 * (com - zmp)
+    zmp_rate = np.gradient(zmp, period, axis=0)
+    return WalkingPattern(period, times, zmp, zmp_rate, com, com_velocity, com_acceleration,
+                          tuple(phases), tuple(footsteps))
+
+
+@dataclass(frozen=True)
+class GaitReference:
+    """What the pattern asks for at one instant."""
+
+    com: np.ndarray                    # (x, y)
+    com_velocity: np.ndarray
+    com_acceleration: np.ndarray
+    zmp_rate: np.ndarray
+    stance: tuple[str, ...]
+    swing: str | None
+    swing_position: np.ndarray | None  # sole frame origin (x, y, z), world
+    swing_velocity: np.ndarray | None
+    swing_acceleration: np.ndarray | None
+    steps_done: int
+    finished: bool
+
+
+class GaitPlayer:
+    """Plays a `WalkingPattern` from time `t0`; `sole_offsets` maps each foot's sole centre to its sole frame."""
+
+    def __init__(self, pattern: WalkingPattern, t0: float, sole_offsets: dict[str, np.ndarray]) -> None:
+        self.pattern, self.t0, self.sole_offsets = pattern, t0, sole_offsets
+
+    def reference(self, t: float) -> GaitReference:
+        p = self.pattern
+        tr = t - self.t0
+        k = p.index(tr)
+        phase = p.phase_at(tr)
+        finished = tr >= p.duration
+        steps_done = sum(1 for ph in p.phases if ph.swing is not None and ph.start + ph.duration <= tr)
+        swing = None if finished else phase.swing
+        pos = vel = acc = None
+        if swing is not None:
+            offset = np.array([*self.sole_offsets[swing], 0.0])
+            pos, vel, acc = swing_trajectory(phase.swing_from - offset, phase.swing_to - offset,
+                                             self._height, phase.duration, tr - phase.start)
+        stance = ("left", "right") if finished else phase.stance
+        return GaitReference(p.com[k], p.com_velocity[k], p.com_acceleration[k], p.zmp_rate[k], stance, swing,
+                             pos, vel, acc, steps_done, finished)
+
+    _height = 0.0
+
+    def with_swing_height(self, height: float) -> GaitPlayer:
+        self._height = height
+        return self
