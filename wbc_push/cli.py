@@ -58,6 +58,18 @@ def cmd_stand(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_walk(args: argparse.Namespace) -> int:
+    result = run_trial(TrialSpec(robot=args.robot, tasks=args.tasks, variant=args.variant, gait="walk",
+                                 steps=args.steps, seed=args.seed, control_rate_hz=args.rate, noise=args.noise,
+                                 ankle_ft=True if args.ankle_ft else None))
+    m = result.metrics
+    payload = {"fell": result.fell, "steps_taken": m["steps_taken"], "distance_m": m["distance_m"],
+               "com_tracking_rms_m": m["com_tracking_rms_m"], "qp_failures": result.qp_failures,
+               "duration_s": round(result.duration_s, 6), "fall_time_s": result.fall_time}
+    _print(payload, args.json, f"walk: {args.robot}, {args.steps} steps, task file {args.tasks}")
+    return 0
+
+
 def push_payload(result: TrialResult, push: PushRequest) -> dict:
     m = result.metrics
     return {"recovered": result.recovered, "fell": result.fell, "dv_mps": push.dv,
@@ -99,6 +111,12 @@ def build_parser() -> argparse.ArgumentParser:
     _common(stand)
     stand.add_argument("--duration", type=float, default=10.0, help="seconds to stand (default 10)")
     stand.set_defaults(func=cmd_stand)
+
+    walk = sub.add_parser("walk", help="walk N steps forward and stop")
+    _common(walk)
+    walk.add_argument("--steps", type=int, default=10, help="steps forward before the closing step")
+    walk.add_argument("--seed", type=int, default=0)
+    walk.set_defaults(func=cmd_walk)
 
     push = sub.add_parser("push", help="one push trial")
     _common(push)

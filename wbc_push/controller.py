@@ -154,7 +154,7 @@ class PushRecoveryController:
         centres = {f.name: est.sole_positions[f.name][:2] + offsets[f.name] for f in self.robot.feet}
         steps = plan_footsteps(centres["left"], centres["right"], self._walk_request, params)
         pattern = walking_pattern(centres["left"], centres["right"], steps, params, self.control_period,
-                                  g.initial_double_support, g.final_double_support)
+                                  g.initial_double_support, g.final_double_support, g.initial_hold)
         self.gait = GaitPlayer(pattern, est.t, offsets).with_swing_height(g.swing_height)
         self._walk_request = None
 

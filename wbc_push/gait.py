@@ -131,7 +131,8 @@ def _other(side: str) -> str:
 
 def walking_pattern(left: np.ndarray, right: np.ndarray, footsteps: list[Footstep], params: GaitParameters,
                     period: float, initial_double_support: float = 0.6,
-                    final_double_support: float = 1.0, gravity: float = GRAVITY) -> WalkingPattern:
+                    final_double_support: float = 1.0, initial_hold: float = 0.8,
+                    gravity: float = GRAVITY) -> WalkingPattern:
     """The COG/ZMP pattern and phases (time from 0) for walking through `footsteps` from the feet's sole
     centres `left`, `right`, starting and ending at rest."""
     omega = math.sqrt(gravity / params.cog_height)
@@ -141,9 +142,12 @@ def walking_pattern(left: np.ndarray, right: np.ndarray, footsteps: list[Footste
     t = 0.0
     centre = 0.5 * (feet["left"] + feet["right"])
     zmp_knots.append((t, centre.copy()))
-    # initial double support: shift the ZMP onto the first stance foot
+    # Hold the ZMP at the centre first: the DCM anticipates the shift that follows by e^{−ω·hold}, so the
+    # pattern starts with the COG at rest (ξ ≈ c) instead of with a velocity step.
+    t += initial_hold
+    zmp_knots.append((t, centre.copy()))
     first_stance = _other(footsteps[0].side)
-    phases.append(Phase(t, initial_double_support, ("left", "right")))
+    phases.append(Phase(0.0, t + initial_double_support, ("left", "right")))
     t += initial_double_support
     zmp_knots.append((t, feet[first_stance].copy()))
     for i, step in enumerate(footsteps):

@@ -68,6 +68,7 @@ class TrialConfig:
     settle: float
     recovery_window: float
     rest_velocity: float
+    walk_rest: float
     fall_height_fraction: float
     fall_max_roll: float
     fall_max_pitch: float
@@ -115,6 +116,7 @@ class GaitConfig:
     swing_height: float
     initial_double_support: float
     final_double_support: float
+    initial_hold: float
 
 
 @dataclass(frozen=True)
@@ -212,6 +214,7 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         settle=t.number("settle_s", low=0.0),
         recovery_window=t.number("recovery_window_s", low=0.0),
         rest_velocity=t.number("rest_velocity_mps", low=0.0),
+        walk_rest=t.number("walk_rest_s", low=0.0),
         fall_height_fraction=f.number("height_fraction", low=0.0, high=1.0),
         fall_max_roll=f.number("max_roll_rad", low=0.0),
         fall_max_pitch=f.number("max_pitch_rad", low=0.0),
@@ -266,5 +269,6 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         swing_height=gs.number("swing_height_m", low=0.0, high=0.3),
         initial_double_support=gs.number("initial_double_support_s", low=0.1, high=20.0),
         final_double_support=gs.number("final_double_support_s", low=0.1, high=20.0),
+        initial_hold=gs.number("initial_hold_s", low=0.0, high=20.0),
     )
     return TaskConfig(path, wbc, sim, trial, estimation, push_monitor, regulator, gait)

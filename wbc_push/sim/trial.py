@@ -22,7 +22,7 @@ from wbc_push.sim.simulation import Simulation
 from wbc_push.taskfile import TaskConfig, load_tasks
 from wbc_push.types import JointCommand, PushSpec
 
-GAITS = ("stand",)
+GAITS = ("stand", "walk")
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,7 @@ class TrialSpec:
     control_rate_hz: float | None = None
     ankle_ft: bool | None = None        # simulate ankle F/T sensors (and let the estimator use them)
     noise: bool = False                 # add the task file's [sim.noise] to every reading
+    steps: int = 4                      # gait "walk": steps forward, then a closing step
 
 
 @dataclass
@@ -146,6 +147,15 @@ def run_trial(spec: TrialSpec, robot: RobotSpec | None = None, tasks: TaskConfig
         sim.add_push(PushSpec.from_delta_v(p.body, p.direction_deg, p.dv, robot.total_mass, push_start, p.duration))
         push_end = push_start + p.duration
     duration = spec.duration if spec.duration is not None else push_end + tasks.trial.recovery_window
+    walking = spec.gait == "walk"
+    if walking:
+        if not hasattr(controller, "walk"):
+            raise ValueError(f"variant '{spec.variant}' cannot walk")
+        g = tasks.gait
+        walk_time = (g.initial_hold + g.initial_double_support + (spec.steps + 1) * g.single_support + spec.steps * g.double_support
+                     + g.final_double_support)
+        if spec.duration is None:
+            duration = max(duration, tasks.trial.settle + walk_time + tasks.trial.walk_rest)
 
     log = TrialLog()
     pelvis0 = sim.pelvis_position()
@@ -153,7 +163,12 @@ def run_trial(spec: TrialSpec, robot: RobotSpec | None = None, tasks: TaskConfig
     bound = None
     fell, fall_time = False, None
     ticks = 0
+    walk_requested = False
+    tracking: list[float] = []
     while sim.time < duration - 1e-9:
+        if walking and not walk_requested and sim.time >= tasks.trial.settle - 1e-9:
+            controller.walk(spec.steps)
+            walk_requested = True
         if spec.push is not None and bound is None and sim.time >= push_start - 1e-9:
             bound = zero_step_bound(sim, spec.push.direction_deg, robot.nominal_cog_height)
         state = sim.read_state()
@@ -166,6 +181,8 @@ def run_trial(spec: TrialSpec, robot: RobotSpec | None = None, tasks: TaskConfig
         pelvis = sim.pelvis_position()
         drift = max(drift, float(np.linalg.norm(pelvis[:2] - pelvis0[:2])))
         log.record(sim, controller.last_info, command, pelvis)
+        if walking and getattr(controller, "gait", None) is not None:
+            tracking.append(float(np.linalg.norm(sim.true_com()[:2] - controller.qp.com.target[:2])))
         if sim.fallen(tasks.trial):
             fell, fall_time = True, sim.time
             break
@@ -178,5 +195,9 @@ def run_trial(spec: TrialSpec, robot: RobotSpec | None = None, tasks: TaskConfig
         metrics["am_decay_s"] = angular_momentum_decay(arrays, push_start, push_end)
         metrics["zmp_p2p_m"] = zmp_peak_to_peak(arrays, push_end, spec.push.direction_deg)
     metrics["push_detections"] = false_detections(arrays)
+    if walking:
+        metrics["steps_taken"] = int(controller.steps_taken)
+        metrics["distance_m"] = float(sim.pelvis_position()[0] - pelvis0[0])
+        metrics["com_tracking_rms_m"] = float(np.sqrt(np.mean(np.square(tracking)))) if tracking else None
     return TrialResult(fell, fall_time, recovered, sim.time, ticks, controller.stats.qp_failures, drift,
                        final_speed, bound, metrics, arrays if keep_log else {})

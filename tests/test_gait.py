@@ -1,0 +1,77 @@
+"""Walking patterns: the LIPM holds, the ZMP stays in the support, swing feet start and end at rest."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from wbc_push.gait import GaitParameters, plan_footsteps, swing_trajectory, walking_pattern
+from wbc_push.sim.trial import TrialSpec, run_trial
+
+PARAMS = GaitParameters(step_length=0.15, step_width=0.237, single_support=0.5, double_support=0.15,
+                        swing_height=0.05, cog_height=0.666)
+LEFT, RIGHT = np.array([0.035, 0.1185]), np.array([0.035, -0.1185])
+HALF_FOOT = np.array([0.085, 0.025])  # half the G1 sole's inner rectangle
+
+
+def _pattern(n=4):
+    steps = plan_footsteps(LEFT, RIGHT, n, PARAMS)
+    return steps, walking_pattern(LEFT, RIGHT, steps, PARAMS, 0.002, final_double_support=1.5)
+
+
+def test_footsteps_alternate_forward_without_crossing():
+    steps, _ = _pattern(4)
+    assert [s.side for s in steps] == ["left", "right", "left", "right", "left"]
+    assert steps[0].position == pytest.approx([0.035 + 0.15, 0.1185])
+    assert steps[-1].position[0] == pytest.approx(steps[-2].position[0])  # the closing step
+    assert all(s.position[1] > 0 for s in steps if s.side == "left")
+    assert all(s.position[1] < 0 for s in steps if s.side == "right")
+
+
+def test_lipm_holds_and_the_pattern_starts_and_ends_at_rest():
+    _, p = _pattern(4)
+    omega2 = 9.81 / PARAMS.cog_height
+    assert p.com_acceleration == pytest.approx(omega2 * (p.com - p.zmp))
+    numeric = np.gradient(p.com, p.period, axis=0)
+    assert np.max(np.abs(numeric - p.com_velocity)[5:-5]) < 0.01
+    assert np.linalg.norm(p.com_velocity[0]) < 0.05 and np.linalg.norm(p.com_velocity[-1]) < 0.05
+    assert np.max(np.abs(np.diff(p.com, axis=0))) < 0.01  # no jumps
+
+
+def test_zmp_stays_under_the_stance_foot_in_single_support():
+    _, p = _pattern(4)
+    feet = {"left": LEFT.copy(), "right": RIGHT.copy()}
+    for phase in p.phases:
+        if phase.swing is None:
+            continue
+        stance = phase.stance[0]
+        k0, k1 = p.index(phase.start), p.index(phase.start + phase.duration)
+        assert np.all(np.abs(p.zmp[k0:k1] - feet[stance]) <= HALF_FOOT + 1e-9)
+        feet[phase.swing] = phase.swing_to[:2]
+
+
+def test_swing_trajectory_lifts_off_and_lands_at_rest():
+    a, b = np.array([0.0, 0.1, 0.0]), np.array([0.3, 0.12, 0.0])
+    for t, pos_expected in ((0.0, a), (0.5, b)):
+        pos, vel, acc = swing_trajectory(a, b, 0.05, 0.5, t)
+        assert pos == pytest.approx(pos_expected)
+        assert vel == pytest.approx(np.zeros(3), abs=1e-9) and acc[:2] == pytest.approx(np.zeros(2), abs=1e-9)
+    pos, _, _ = swing_trajectory(a, b, 0.05, 0.5, 0.25)
+    assert pos[2] == pytest.approx(0.05) and pos[0] == pytest.approx(0.15)
+    # velocity is the derivative of position
+    eps = 1e-6
+    p0, v0, _ = swing_trajectory(a, b, 0.05, 0.5, 0.1)
+    p1, _, _ = swing_trajectory(a, b, 0.05, 0.5, 0.1 + eps)
+    assert (p1 - p0) / eps == pytest.approx(v0, abs=1e-4)
+    assert math.isclose(pos[1], 0.11)
+
+
+def test_the_g1_walks_two_steps(g1, tasks):
+    result = run_trial(TrialSpec(gait="walk", steps=2), g1, tasks)
+    m = result.metrics
+    assert not result.fell and result.qp_failures == 0
+    assert m["steps_taken"] == 3  # two steps and the closing one
+    assert m["distance_m"] == pytest.approx(0.30, abs=0.03)
+    assert m["com_tracking_rms_m"] < 0.02
