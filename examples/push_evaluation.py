@@ -31,6 +31,7 @@ import sys
 import time
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from wbc_push.sim.trial import PushRequest, TrialSpec, run_trial
@@ -78,18 +79,34 @@ def describe(spec: TrialSpec) -> str:
     return ", ".join(parts)
 
 
-def run_all(specs: Sequence[TrialSpec], workers: int) -> dict[TrialSpec, dict[str, Any]]:
-    """Run each distinct spec once (longest first, so the 60 s trial does not finish last), in parallel."""
+def run_all(specs: Sequence[TrialSpec], workers: int, attempts: int = 3) -> dict[TrialSpec, dict[str, Any]]:
+    """Run each distinct spec once (longest first, so the 60 s trial does not finish last), in parallel.
+
+    If a worker process dies (the pool breaks), the trials still missing run again in a fresh pool, up to
+    `attempts` pools in all; the trials are deterministic, so a rerun gives the same result.
+    """
     unique = sorted(dict.fromkeys(specs), key=lambda s: -(s.duration or 0.0))
     results: dict[TrialSpec, dict[str, Any]] = {}
-    with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
-        futures = {pool.submit(run_one, spec): spec for spec in unique}
-        for done, future in enumerate(as_completed(futures), start=1):
-            spec = futures[future]
-            result = results[spec] = future.result()
-            verdict = "FELL" if result["fell"] else ("recovered" if result["recovered"] else "standing")
-            print(f"[{done}/{len(unique)}] {describe(spec)} -> {verdict}, {result['qp_failures']} QP failures, "
-                  f"{result['wall_s']:.1f} s", file=sys.stderr, flush=True)
+    for attempt in range(1, attempts + 1):
+        missing = [spec for spec in unique if spec not in results]
+        if not missing:
+            break
+        if attempt > 1:
+            print(f"worker pool broke; rerunning the {len(missing)} missing trials (attempt {attempt})",
+                  file=sys.stderr, flush=True)
+        try:
+            with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
+                futures = {pool.submit(run_one, spec): spec for spec in missing}
+                for future in as_completed(futures):
+                    spec = futures[future]
+                    result = results[spec] = future.result()
+                    verdict = "FELL" if result["fell"] else ("recovered" if result["recovered"] else "standing")
+                    print(f"[{len(results)}/{len(unique)}] {describe(spec)} -> {verdict}, "
+                          f"{result['qp_failures']} QP failures, {result['wall_s']:.1f} s", file=sys.stderr,
+                          flush=True)
+        except BrokenProcessPool:
+            if attempt == attempts:
+                raise
     return results
 
 

@@ -152,8 +152,8 @@ def run_trial(spec: TrialSpec, robot: RobotSpec | None = None, tasks: TaskConfig
         if not hasattr(controller, "walk"):
             raise ValueError(f"variant '{spec.variant}' cannot walk")
         g = tasks.gait
-        walk_time = (g.initial_hold + g.initial_double_support + (spec.steps + 1) * g.single_support + spec.steps * g.double_support
-                     + g.final_double_support)
+        walk_time = (g.initial_hold + g.initial_double_support + (spec.steps + 1) * g.single_support
+                     + spec.steps * g.double_support + g.final_double_support)
         if spec.duration is None:
             duration = max(duration, tasks.trial.settle + walk_time + tasks.trial.walk_rest)
 
