@@ -14,18 +14,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from wbc_push.capturability import convex_hull
 from wbc_push.cmp import PushMonitor, PushState, cmp_position, cog_moment
 from wbc_push.estimation import EstimatedState, StateEstimator, yaw_rotation
-from wbc_push.gait import GaitParameters, GaitPlayer, plan_footsteps, walking_pattern
+from wbc_push.gait import GaitParameters, GaitPlayer, plan_footsteps, swing_trajectory, walking_pattern
 from wbc_push.regulator import AngularMomentumRegulator, ImpedanceGains, RegulatorOutput
 from wbc_push.robot import RobotSpec
+from wbc_push.stepping import CaptureStep, StepController, StepLimits
 from wbc_push.taskfile import TaskConfig
 from wbc_push.types import JointCommand, RobotState
 from wbc_push.wbc.qp import WbcSolution, WholeBodyQP
 
 log = logging.getLogger("wbc_push.controller")
 
-VARIANTS = ("full", "no-regulator", "pd")
+VARIANTS = ("full", "no-regulator", "no-stepping", "pd")
 
 
 @dataclass
@@ -96,7 +98,7 @@ class PushRecoveryController:
     """Whole-body push-recovery controller: balance, walking from a pattern, push sensing and regulation."""
 
     def __init__(self, robot: RobotSpec, tasks: TaskConfig, control_period: float | None = None,
-                 regulator: bool = True) -> None:
+                 regulator: bool = True, stepping: bool = True) -> None:
         self.robot, self.tasks = robot, tasks
         self.control_period = control_period or 1.0 / robot.control_rate_hz
         self.model = robot.model
@@ -109,6 +111,8 @@ class PushRecoveryController:
         self.regulator = AngularMomentumRegulator(
             ImpedanceGains.from_frequency(rc.inertia, rc.natural_frequency_hz, rc.damping_ratio), rc.max_angle,
             rc.momentum_cutoff_hz) if regulator else None
+        self.stepping_enabled = stepping
+        self.omega = math.sqrt(9.81 / robot.nominal_cog_height)
         self._momentum_weight = self.qp.angular_momentum.weight
         self.qp.angular_momentum.weight = 0.0  # the regulator is the angular-momentum task's only source
         self.reset()
@@ -125,6 +129,13 @@ class PushRecoveryController:
         self._targets_set = False
         self.last_info: TickInfo | None = None
         self.gait: GaitPlayer | None = None
+        self.capture: CaptureStep | None = None
+        self.step_controller: StepController | None = None
+        self.capture_steps: list[CaptureStep] = []
+        self._resume_steps = 0
+        self._walk_steps_total = 0
+        self._rest_since: float | None = None
+        self._outside_since: float | None = None
         self._walk_request: int | None = None
         self._zmp_rate_reference: np.ndarray | None = None
         self._regulating_since: float | None = None
@@ -156,6 +167,8 @@ class PushRecoveryController:
         pattern = walking_pattern(centres["left"], centres["right"], steps, params, self.control_period,
                                   g.initial_double_support, g.final_double_support, g.initial_hold)
         self.gait = GaitPlayer(pattern, est.t, offsets).with_swing_height(g.swing_height)
+        self._walk_steps_total = self._walk_request
+        self._steps_before_walk = self.steps_taken
         self._walk_request = None
 
     def _follow_gait(self, est: EstimatedState) -> np.ndarray | None:
@@ -173,7 +186,7 @@ class PushRecoveryController:
             task.active = name == ref.swing
             if task.active:
                 task.set_target(ref.swing_position, ref.swing_velocity, ref.swing_acceleration, self._heading)
-        self.steps_taken = ref.steps_done
+        self.steps_taken = self._steps_before_walk + ref.steps_done
         if ref.finished:
             self.gait = None
         return ref.zmp_rate
@@ -187,6 +200,10 @@ class PushRecoveryController:
         self.qp.com.set_target(support + np.array([0.0, 0.0, self.robot.nominal_cog_height]))
         heading = yaw_rotation(terms_rotation)
         self._heading = heading
+        offsets = {f.name: (heading @ np.array([*f.sole_polygon.mean(axis=0), 0.0]))[:2] for f in self.robot.feet}
+        st = self.tasks.stepping
+        limits = StepLimits(self.robot.max_step_length, st.min_width, st.max_width)
+        self.step_controller = StepController(self.omega, limits, st.step_time, st.support_margin, offsets)
         self.qp.torso.set_target(heading)
         self.qp.pelvis.set_target(heading)
         self.qp.angular_momentum.set_target(np.zeros(3))
@@ -222,6 +239,8 @@ class PushRecoveryController:
             self._set_targets(est, terms.orientations[self.robot.base_link].rotation)
         self._zmp_rate_reference = self._follow_gait(est)
         cmp, moment, push, regulated = self._sense_push(est)
+        if self.stepping_enabled:
+            self._capture_stepping(est, push)
         # The QP keeps the planned contacts (both feet while standing); the estimator's detected contacts
         # only decide which feet anchor the kinematics.
         solution = self.qp.solve(terms, self.planned_stance)
@@ -282,12 +301,94 @@ class PushRecoveryController:
         return cmp, moment, push, out
 
 
+    def _support_polygon(self, est: EstimatedState) -> np.ndarray:
+        points = []
+        for foot in self.robot.feet:
+            origin = est.sole_positions.get(foot.name)
+            if origin is None or foot.name not in self.planned_stance:
+                continue
+            for x, y in foot.sole_polygon:
+                points.append(origin[:2] + (self._heading @ np.array([x, y, 0.0]))[:2])
+        return convex_hull(np.array(points))
+
+    def _outside_for(self, est: EstimatedState, outside: bool) -> bool:
+        if not outside:
+            self._outside_since = None
+            return False
+        if self._outside_since is None:
+            self._outside_since = est.t
+        return est.t - self._outside_since >= self.tasks.stepping.trigger_time - 1e-9
+
+    def _capture_stepping(self, est: EstimatedState, push: PushState) -> None:
+        """Start, run and finish capture steps; resume an interrupted walk once back at rest."""
+        sc = self.step_controller
+        soles = {f: est.terms.contacts[s].translation.copy() for f, s in zip(
+            (f.name for f in self.robot.feet), self.qp.contact_frames, strict=True)}
+        if self.capture is None and sc is not None:
+            xi = sc.capture_point(est.com, est.com_velocity)
+            if self.gait is not None and push.pushed:
+                ref = self.gait.reference(est.t)
+                self._resume_steps = max(self._walk_steps_total - ref.steps_done, 0)
+                self.capture = sc.plan(est.t, est.com, est.com_velocity, soles, swing=ref.swing,
+                                       reason=f"{push.push_class.value} push while walking")
+                self.gait = None
+            elif self.gait is None and self._walk_request is None and len(self.planned_stance) == 2 \
+                    and self._outside_for(est, len(est.stance) == 2 and est.settled
+                                          and sc.needs_step(xi, self._support_polygon(est))):
+                # (both feet felt on the ground, and ξ outside for the trigger time: one odd sample of the
+                # estimate does not start a step)
+                last = self.capture_steps[-1] if self.capture_steps else None
+                recent = last is not None and est.t - (last.start_time + last.duration) < 0.5
+                self.capture = sc.plan(est.t, est.com, est.com_velocity, soles,
+                                       swing=last.stance if recent else None)
+            if self.capture is not None:
+                self.capture_steps.append(self.capture)
+                self._rest_since = None
+        step = self.capture
+        if step is not None:
+            tau = est.t - step.start_time
+            z = self.qp.com.target[2]
+            stance_centre = soles[step.stance][:2] + sc.sole_offsets[step.stance]
+            centre = 0.5 * (stance_centre + step.target_centre)
+            if tau < step.duration:
+                # In the air, keep the COG over the stance foot sideways (heading frame): it already falls
+                # toward the swing side, and the landing foot catches that.
+                forward, lateral = self._heading[:2, 0], self._heading[:2, 1]
+                toward = forward * float(forward @ centre) + lateral * float(lateral @ stance_centre)
+                self.qp.com.set_target(np.array([*toward, z]))
+                self.planned_stance = (step.stance,)
+                pos, vel, acc = swing_trajectory(step.start, step.target, self.tasks.stepping.swing_height,
+                                                 step.duration, tau)
+                for name, task in self.qp.swing.items():
+                    task.active = name == step.swing
+                    if task.active:
+                        task.set_target(pos, vel, acc, self._heading)
+            else:
+                self.qp.com.set_target(np.array([*centre, z]))
+                self.planned_stance = tuple(f.name for f in self.robot.feet)
+                for task in self.qp.swing.values():
+                    task.active = False
+                self.steps_taken += 1
+                self.capture = None
+        elif self._resume_steps > 0 and self.gait is None and self._walk_request is None:
+            at_rest = float(np.linalg.norm(est.com_velocity[:2])) < self.tasks.trial.rest_velocity
+            if not at_rest:
+                self._rest_since = None
+            elif self._rest_since is None:
+                self._rest_since = est.t
+            elif est.t - self._rest_since >= self.tasks.stepping.rest_time:
+                self.walk(self._resume_steps)
+                self._resume_steps = 0
+
+
 def make_controller(variant: str, robot: RobotSpec, tasks: TaskConfig,
                     control_period: float | None = None) -> PushRecoveryController | JointPDController:
     if variant == "full":
         return PushRecoveryController(robot, tasks, control_period)
     if variant == "no-regulator":
         return PushRecoveryController(robot, tasks, control_period, regulator=False)
+    if variant == "no-stepping":
+        return PushRecoveryController(robot, tasks, control_period, stepping=False)
     if variant == "pd":
         return JointPDController(robot)
     raise ValueError(f"unknown controller variant '{variant}'; expected one of {list(VARIANTS)}")

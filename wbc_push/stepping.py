@@ -80,3 +80,65 @@ def plan_capture_steps(com: np.ndarray, com_velocity: np.ndarray, support: np.nd
         target = delay_aware_target(target, foot, omega, step_time)
         stance, side = foot, -side
     return steps
+
+
+@dataclass(frozen=True)
+class CaptureStep:
+    """One reactive step: the swing sole frame moves from `start` to `target` (world, 3-D) in `duration`."""
+
+    swing: str
+    stance: str
+    start_time: float
+    duration: float
+    start: np.ndarray
+    target: np.ndarray
+    target_centre: np.ndarray     # sole centre (x, y) at landing
+    reason: str
+
+    def progress(self, t: float) -> float:
+        return (t - self.start_time) / self.duration
+
+
+class StepController:
+    """Decides capture steps: when the capture point ξ = c + ċ/ω leaves the support (standing), or when a
+    push is detected while walking (front: the step shortens and the robot stops; back: it lengthens;
+    side: a side step). The landing point is the delay-aware target ξ_td about the stance foot, clamped
+    to the step limits."""
+
+    def __init__(self, omega: float, limits: StepLimits, step_time: float, support_margin: float,
+                 sole_offsets: dict[str, np.ndarray]) -> None:
+        self.omega, self.limits, self.step_time = omega, limits, step_time
+        self.support_margin, self.sole_offsets = support_margin, sole_offsets
+
+    def capture_point(self, com: np.ndarray, com_velocity: np.ndarray) -> np.ndarray:
+        return com[:2] + com_velocity[:2] / self.omega
+
+    def needs_step(self, xi: np.ndarray, support: np.ndarray) -> bool:
+        """ξ outside the support polygon shrunk by the margin (support: CCW polygon, world)."""
+        edges = np.roll(support, -1, axis=0) - support
+        normals = np.column_stack([edges[:, 1], -edges[:, 0]])
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        offsets = np.einsum("ij,ij->i", normals, support) - self.support_margin
+        return bool(np.any(normals @ xi > offsets))
+
+    def plan(self, t: float, com: np.ndarray, com_velocity: np.ndarray, soles: dict[str, np.ndarray],
+             swing: str | None = None, reason: str = "capture point outside the support") -> CaptureStep:
+        """A capture step now; `swing` forces the swing foot (a foot already in the air), else the foot
+        on the side the capture point is heading to, or the one farther from it."""
+        xi = self.capture_point(com, com_velocity)
+        centres = {f: soles[f][:2] + self.sole_offsets[f] for f in soles}
+        if swing is None:
+            mid = 0.5 * (centres["left"] + centres["right"])
+            lateral = xi[1] - mid[1]
+            if abs(lateral) > 0.5 * abs(xi[0] - mid[0]):
+                swing = "left" if lateral > 0 else "right"
+            else:
+                swing = max(centres, key=lambda f: float(np.linalg.norm(centres[f] - xi)))
+        stance = "right" if swing == "left" else "left"
+        target = delay_aware_target(xi, centres[stance], self.omega, self.step_time)
+        side = 1.0 if swing == "left" else -1.0
+        landing = limit_step(target, centres[stance], side, self.limits)
+        offset = self.sole_offsets[swing]
+        start = soles[swing].copy()
+        end = np.array([landing[0] - offset[0], landing[1] - offset[1], 0.0])
+        return CaptureStep(swing, stance, t, self.step_time, start, end, landing, reason)

@@ -120,6 +120,17 @@ class GaitConfig:
 
 
 @dataclass(frozen=True)
+class SteppingConfig:
+    step_time: float              # duration of a capture step
+    swing_height: float
+    support_margin: float         # a step starts when the capture point leaves the support shrunk by this
+    min_width: float              # lateral band of the landing point from the stance foot (no crossing)
+    max_width: float
+    rest_time: float              # after a capture step, at rest this long before walking resumes
+    trigger_time: float           # the capture point must stay outside this long before a step starts
+
+
+@dataclass(frozen=True)
 class TaskConfig:
     path: Path
     wbc: WbcConfig
@@ -129,6 +140,7 @@ class TaskConfig:
     push_monitor: PushMonitorConfig
     regulator: RegulatorConfig
     gait: GaitConfig
+    stepping: SteppingConfig
 
 
 def _pd_task(sec: Section, dim: int) -> PDTask:
@@ -271,4 +283,17 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         final_double_support=gs.number("final_double_support_s", low=0.1, high=20.0),
         initial_hold=gs.number("initial_hold_s", low=0.0, high=20.0),
     )
-    return TaskConfig(path, wbc, sim, trial, estimation, push_monitor, regulator, gait)
+    st = root.section("stepping")
+    stepping = SteppingConfig(
+        step_time=st.number("step_time_s", low=0.1, high=5.0),
+        swing_height=st.number("swing_height_m", low=0.0, high=0.3),
+        support_margin=st.number("support_margin_m", low=-0.2, high=0.2),
+        min_width=st.number("min_width_m", low=0.05, high=1.0),
+        max_width=st.number("max_width_m", low=0.05, high=1.5),
+        rest_time=st.number("rest_time_s", low=0.0, high=20.0),
+        trigger_time=st.number("trigger_time_s", low=0.0, high=1.0),
+    )
+    if not stepping.min_width < stepping.max_width:
+        raise ConfigError(path, "stepping.max_width_m", f"a number above min_width_m ({stepping.min_width})",
+                          stepping.max_width)
+    return TaskConfig(path, wbc, sim, trial, estimation, push_monitor, regulator, gait, stepping)

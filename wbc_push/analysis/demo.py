@@ -39,7 +39,8 @@ ARROW_GAP_M = 0.12          # arrow tip stops this far from the pelvis origin
 ARROW_WIDTH_M = 0.025
 
 REGULATOR_VARIANTS = ("full", "no-regulator")    # the regulator-effect figure: with and without regulation
-REGULATOR_WINDOW_S = (0.25, 2.0)     # its time axis: this long before the push starts and after it ends
+REGULATOR_WINDOW_S = (0.25, 2.0)     # its time axis: this long before the push starts and after it ends,
+REGULATOR_DECAY_MARGIN_S = 0.5       # extended to show every run's AM settling time with this margin
 
 
 # --- settings ----------------------------------------------------------------------------------
@@ -321,9 +322,11 @@ def _run_regulator_effect(first: PushOutcome, demo_variant: str, settings: DemoS
     push_end = push_start + settings.push_duration
     title = (f"regulator effect: push from {angle:g}°, ΔV {settings.dv:g} m/s for {settings.push_duration:g} s "
              f"({' vs '.join(REGULATOR_VARIANTS)})")
+    decays = [m["am_decay_s"] for m in variants.values() if m["am_decay_s"] is not None]
+    window_end = push_end + max([REGULATOR_WINDOW_S[1], *(d + REGULATOR_DECAY_MARGIN_S for d in decays)])
     figure = plot_regulator_effect(runs, PushPlot(title, push_start, push_end), angle,
                                    out_dir / "regulator_effect.png",
-                                   window=(push_start - REGULATOR_WINDOW_S[0], push_end + REGULATOR_WINDOW_S[1]))
+                                   window=(push_start - REGULATOR_WINDOW_S[0], window_end))
     return {"direction_deg": angle, "dv_mps": settings.dv, "push_duration_s": settings.push_duration,
             "figure": str(figure), "variants": variants}
 
