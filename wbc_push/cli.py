@@ -76,14 +76,17 @@ def push_payload(result: TrialResult, push: PushRequest) -> dict:
             "direction_deg": push.direction_deg, "bound_dv0_mps": result.bound_dv0_mps,
             "qp_failures": result.qp_failures, "fall_time_s": result.fall_time,
             "final_com_speed_mps": result.final_com_speed_mps, "estimator": m.get("estimator"),
-            "detection": m.get("detection"), "am_decay_s": m.get("am_decay_s"), "zmp_p2p_m": m.get("zmp_p2p_m")}
+            "detection": m.get("detection"), "am_decay_s": m.get("am_decay_s"), "zmp_p2p_m": m.get("zmp_p2p_m"),
+            "steps_taken": m.get("steps_taken"), "step_extension_m": m.get("step_extension_m"),
+            "bound_dv1_mps": m.get("bound_dv1_mps"), "bound_dvN_mps": m.get("bound_dvN_mps")}
 
 
 def cmd_push(args: argparse.Namespace) -> int:
     push = PushRequest(args.body, args.direction, args.dv, args.push_duration)
     result = run_trial(TrialSpec(robot=args.robot, tasks=args.tasks, variant=args.variant, gait=args.gait,
                                  push=push, seed=args.seed, control_rate_hz=args.rate, noise=args.noise,
-                                 ankle_ft=True if args.ankle_ft else None), keep_log=bool(args.log))
+                                 ankle_ft=True if args.ankle_ft else None, phase=args.phase, steps=args.steps),
+                       keep_log=bool(args.log))
     if args.log:
         result.save_log(args.log)
     _print(push_payload(result, push), args.json,
@@ -126,6 +129,9 @@ def build_parser() -> argparse.ArgumentParser:
     push.add_argument("--dv", type=float, required=True, help="push size: impulse / total mass (m/s)")
     push.add_argument("--push-duration", type=float, default=0.1, help="seconds the force acts")
     push.add_argument("--seed", type=int, default=0)
+    push.add_argument("--phase", type=float, default=0.0,
+                      help="walking: push at this fraction of the stride (0 = start of the left single support)")
+    push.add_argument("--steps", type=int, default=6, help="walking: steps in the walk that is pushed")
     push.add_argument("--log", default=None, help="write the per-tick trial log to this .npz file")
     push.set_defaults(func=cmd_push)
 

@@ -278,25 +278,30 @@ class PushRecoveryController:
         push = self.push_monitor.update(est.t, cmp, zmp) if est.settled else self.push_monitor.idle()
         if self.regulator is None:
             return cmp, moment, push, None
-        # As in the paper, the regulator is enabled when a push is detected; it stays on for `hold_s` after
-        # the push state clears, while the momentum the push left decays.
+        # As in the paper, the regulator is enabled when a push is detected. After the push state clears it
+        # stays on for `hold_s`, then hands back over `release_s`: its task weight ramps to zero, so that
+        # the QP's answer does not jump when the task leaves.
+        rc = self.tasks.regulator
         if push.pushed:
             if self._regulating_since is None:
                 self.regulator.reset()
             self._regulating_since, self._released_at = est.t, None
         elif self._regulating_since is not None:
             self._released_at = self._released_at if self._released_at is not None else est.t
-            if est.t - self._released_at > self.tasks.regulator.hold:
+            if est.t - self._released_at > rc.hold + rc.release:
                 self._regulating_since = None
                 self.qp.angular_momentum.weight = 0.0
                 self.qp.torso.set_target(self._heading)
         if self._regulating_since is None:
             return cmp, moment, push, None
+        share = 1.0
+        if self._released_at is not None and est.t - self._released_at > rc.hold:
+            share = max(0.0, 1.0 - (est.t - self._released_at - rc.hold) / max(rc.release, 1e-9))
         momentum = est.terms.momentum[3:]
         out = self.regulator.update(self.control_period, momentum, moment)
-        self.qp.angular_momentum.weight = self._momentum_weight
+        self.qp.angular_momentum.weight = share * self._momentum_weight
         self.qp.angular_momentum.set_target(momentum, out.momentum_rate)
-        roll, pitch = out.angle
+        roll, pitch = share * out.angle
         self.qp.torso.set_target(self._heading @ rotation_roll_pitch(roll, pitch))
         return cmp, moment, push, out
 
@@ -328,9 +333,11 @@ class PushRecoveryController:
             xi = sc.capture_point(est.com, est.com_velocity)
             if self.gait is not None and push.pushed:
                 ref = self.gait.reference(est.t)
+                phase = self.gait.pattern.phase_at(est.t - self.gait.t0)
                 self._resume_steps = max(self._walk_steps_total - ref.steps_done, 0)
                 self.capture = sc.plan(est.t, est.com, est.com_velocity, soles, swing=ref.swing,
-                                       reason=f"{push.push_class.value} push while walking")
+                                       reason=f"{push.push_class.value} push while walking",
+                                       planned_centre=phase.swing_to if phase.swing is not None else None)
                 self.gait = None
             elif self.gait is None and self._walk_request is None and len(self.planned_stance) == 2 \
                     and self._outside_for(est, len(est.stance) == 2 and est.settled

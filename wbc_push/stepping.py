@@ -94,6 +94,12 @@ class CaptureStep:
     target: np.ndarray
     target_centre: np.ndarray     # sole centre (x, y) at landing
     reason: str
+    planned_centre: np.ndarray | None = None   # where the walking pattern had this foot land, if walking
+
+    @property
+    def extension(self) -> float | None:
+        """Landing point minus the pattern's (along x, the walking direction), for steps that replace one."""
+        return None if self.planned_centre is None else float(self.target_centre[0] - self.planned_centre[0])
 
     def progress(self, t: float) -> float:
         return (t - self.start_time) / self.duration
@@ -122,7 +128,8 @@ class StepController:
         return bool(np.any(normals @ xi > offsets))
 
     def plan(self, t: float, com: np.ndarray, com_velocity: np.ndarray, soles: dict[str, np.ndarray],
-             swing: str | None = None, reason: str = "capture point outside the support") -> CaptureStep:
+             swing: str | None = None, reason: str = "capture point outside the support",
+             planned_centre: np.ndarray | None = None) -> CaptureStep:
         """A capture step now; `swing` forces the swing foot (a foot already in the air), else the foot
         on the side the capture point is heading to, or the one farther from it."""
         xi = self.capture_point(com, com_velocity)
@@ -141,4 +148,5 @@ class StepController:
         offset = self.sole_offsets[swing]
         start = soles[swing].copy()
         end = np.array([landing[0] - offset[0], landing[1] - offset[1], 0.0])
-        return CaptureStep(swing, stance, t, self.step_time, start, end, landing, reason)
+        return CaptureStep(swing, stance, t, self.step_time, start, end, landing, reason,
+                           None if planned_centre is None else np.asarray(planned_centre, float)[:2].copy())

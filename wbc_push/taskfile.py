@@ -69,6 +69,7 @@ class TrialConfig:
     recovery_window: float
     rest_velocity: float
     walk_rest: float
+    bound_steps: int
     fall_height_fraction: float
     fall_max_roll: float
     fall_max_pitch: float
@@ -105,6 +106,7 @@ class RegulatorConfig:
     max_angle: float              # the upper-body angle target is clipped to ± this
     momentum_cutoff_hz: float     # low-pass on the measured angular momentum
     hold: float                   # stays enabled this long after the push state clears
+    release: float                # then its weight ramps to zero over this long
 
 
 @dataclass(frozen=True)
@@ -227,6 +229,7 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         recovery_window=t.number("recovery_window_s", low=0.0),
         rest_velocity=t.number("rest_velocity_mps", low=0.0),
         walk_rest=t.number("walk_rest_s", low=0.0),
+        bound_steps=int(t.number("bound_steps", low=1, high=20)),
         fall_height_fraction=f.number("height_fraction", low=0.0, high=1.0),
         fall_max_roll=f.number("max_roll_rad", low=0.0),
         fall_max_pitch=f.number("max_pitch_rad", low=0.0),
@@ -271,7 +274,7 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         inertia=rg.number("inertia_kgm2", low=1e-3), natural_frequency_hz=rg.number("natural_frequency_hz", low=0.01),
         damping_ratio=rg.number("damping_ratio", low=0.0), max_angle=rg.number("max_angle_rad", low=0.0, high=1.5),
         momentum_cutoff_hz=rg.number("momentum_cutoff_hz", low=0.1, high=1000.0),
-        hold=rg.number("hold_s", low=0.0, high=60.0))
+        hold=rg.number("hold_s", low=0.0, high=60.0), release=rg.number("release_s", low=0.0, high=60.0))
     gs = root.section("gait")
     gait = GaitConfig(
         step_length=gs.number("step_length_m", low=0.0, high=1.0),

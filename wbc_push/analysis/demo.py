@@ -314,6 +314,7 @@ def _run_regulator_effect(first: PushOutcome, demo_variant: str, settings: DemoS
             result = run_trial(spec, robot=robot_spec, tasks=task_config, keep_log=True)
             wall = time.perf_counter() - tic
         variants[variant] = _variant_metrics(result, wall)
+        variants[variant]["reused_demo_trial"] = variant == demo_variant    # its wall_s then includes the GIF
         runs.append(RegulatorRun(variant, result.log, variants[variant]["am_decay_s"]))
         if progress:
             print(f"regulator effect: {angle:g}° ΔV {settings.dv:g} m/s, variant {variant} -> "

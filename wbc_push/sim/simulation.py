@@ -163,6 +163,18 @@ class Simulation:
             forces.append(force)
         return np.array(points).reshape(-1, 3), np.array(forces).reshape(-1, 3), other
 
+    def feet_on_floor(self) -> set[int]:
+        """Foot bodies in contact with the floor."""
+        m, d = self.model, self.data
+        touching = set()
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if self.index.floor_geom in (c.geom1, c.geom2):
+                body = int(m.geom_bodyid[c.geom2 if c.geom1 == self.index.floor_geom else c.geom1])
+                if body in self._foot_body_set:
+                    touching.add(body)
+        return touching
+
     def true_zmp(self) -> np.ndarray:
         """Centre of pressure of all floor contacts (the ZMP on flat ground); NaN in flight."""
         points, forces, _ = self.floor_contacts()

@@ -48,6 +48,7 @@ class TrialSpec:
     ankle_ft: bool | None = None        # simulate ankle F/T sensors (and let the estimator use them)
     noise: bool = False                 # add the task file's [sim.noise] to every reading
     steps: int = 4                      # gait "walk": steps forward, then a closing step
+    phase: float = 0.0                  # gait "walk": push at this fraction of a stride (0 = left single support)
 
 
 @dataclass
@@ -110,9 +111,12 @@ class TrialLog:
 
 
 def support_polygon(sim: Simulation) -> np.ndarray:
-    """Convex hull of both soles in the world (simulator truth, for reporting only)."""
+    """Convex hull of the soles touching the floor, world (simulator truth, for reporting only)."""
     points = []
+    touching = sim.feet_on_floor()
     for foot, body in zip(sim.robot.feet, sim.index.foot_bodies, strict=True):
+        if body not in touching:
+            continue
         R = sim.data.xmat[body].reshape(3, 3)
         origin = sim.data.xpos[body] + R @ foot.sole_offset
         for x, y in foot.sole_polygon:
@@ -120,10 +124,14 @@ def support_polygon(sim: Simulation) -> np.ndarray:
     return convex_hull(np.array(points))
 
 
-def zero_step_bound(sim: Simulation, direction_deg: float, cog_height: float) -> float:
-    """ΔV_0 = ω·r for the current COG and support polygon along the push direction."""
-    r = distance_to_edge(sim.true_com()[:2], np.deg2rad(direction_deg), support_polygon(sim))
-    return bound_delta_v(max(r, 0.0), lipm_omega(cog_height))
+def push_bounds(sim: Simulation, direction_deg: float, robot: RobotSpec, n_steps: int) -> dict[str, float]:
+    """LIPM capturability bounds for the current COG and support polygon (the feet on the floor) along the
+    push direction: ΔV_0 = ω r, ΔV_1 and ΔV_N with the robot file's maximum step length and step time."""
+    r = max(distance_to_edge(sim.true_com()[:2], np.deg2rad(direction_deg), support_polygon(sim)), 0.0)
+    omega = lipm_omega(robot.nominal_cog_height)
+    l_max, dt = robot.max_step_length, robot.min_step_time
+    return {"bound_dv0_mps": bound_delta_v(r, omega), "bound_dv1_mps": bound_delta_v(r, omega, l_max, dt, 1),
+            "bound_dvN_mps": bound_delta_v(r, omega, l_max, dt, n_steps), "bound_steps": n_steps}
 
 
 def run_trial(spec: TrialSpec, robot: RobotSpec | None = None, tasks: TaskConfig | None = None,
@@ -140,23 +148,31 @@ def run_trial(spec: TrialSpec, robot: RobotSpec | None = None, tasks: TaskConfig
         robot = dataclasses.replace(robot, has_ankle_ft=spec.ankle_ft)
     sim = Simulation(robot, tasks.sim, spec.control_rate_hz, seed=spec.seed, noise=spec.noise)
     controller = make_controller(spec.variant, robot, tasks, sim.control_period)
+    walking = spec.gait == "walk"
+    g = tasks.gait
+    stride = 2.0 * (g.single_support + g.double_support)
     push_start = tasks.trial.settle
+    if walking:
+        if not hasattr(controller, "walk"):
+            raise ValueError(f"variant '{spec.variant}' cannot walk")
+        if not 0.0 <= spec.phase < 1.0:
+            raise ValueError(f"push phase must be in [0, 1), got {spec.phase}")
+        # the pattern starts one tick after the walk request; its first single support stands on the right
+        # foot, the second (the first "left single support") one step later
+        push_start += (sim.control_period + g.initial_hold + g.initial_double_support + g.single_support
+                       + g.double_support + spec.phase * stride)
     push_end = push_start
     if spec.push is not None:
         p = spec.push
         sim.add_push(PushSpec.from_delta_v(p.body, p.direction_deg, p.dv, robot.total_mass, push_start, p.duration))
         push_end = push_start + p.duration
     duration = spec.duration if spec.duration is not None else push_end + tasks.trial.recovery_window
-    walking = spec.gait == "walk"
-    if walking:
-        if not hasattr(controller, "walk"):
-            raise ValueError(f"variant '{spec.variant}' cannot walk")
-        g = tasks.gait
+    if walking and spec.duration is None:
         walk_time = (g.initial_hold + g.initial_double_support + (spec.steps + 1) * g.single_support
                      + spec.steps * g.double_support + g.final_double_support)
-        if spec.duration is None:
-            duration = max(duration, tasks.trial.settle + walk_time + tasks.trial.walk_rest)
-
+        st = tasks.stepping
+        duration = max(duration, tasks.trial.settle + walk_time + tasks.trial.walk_rest
+                       + (st.step_time + st.rest_time if spec.push is not None else 0.0))
     log = TrialLog()
     pelvis0 = sim.pelvis_position()
     drift = 0.0
@@ -170,7 +186,7 @@ def run_trial(spec: TrialSpec, robot: RobotSpec | None = None, tasks: TaskConfig
             controller.walk(spec.steps)
             walk_requested = True
         if spec.push is not None and bound is None and sim.time >= push_start - 1e-9:
-            bound = zero_step_bound(sim, spec.push.direction_deg, robot.nominal_cog_height)
+            bound = push_bounds(sim, spec.push.direction_deg, robot, tasks.trial.bound_steps)
         state = sim.read_state()
         command = controller.step(state)
         sim.apply(command)
@@ -195,9 +211,18 @@ def run_trial(spec: TrialSpec, robot: RobotSpec | None = None, tasks: TaskConfig
         metrics["am_decay_s"] = angular_momentum_decay(arrays, push_start, push_end)
         metrics["zmp_p2p_m"] = zmp_peak_to_peak(arrays, push_end, spec.push.direction_deg)
     metrics["push_detections"] = false_detections(arrays)
+    if walking or spec.push is not None:
+        metrics["steps_taken"] = int(getattr(controller, "steps_taken", 0))
     if walking:
-        metrics["steps_taken"] = int(controller.steps_taken)
         metrics["distance_m"] = float(sim.pelvis_position()[0] - pelvis0[0])
         metrics["com_tracking_rms_m"] = float(np.sqrt(np.mean(np.square(tracking)))) if tracking else None
+    if walking or spec.push is not None:
+        steps = list(getattr(controller, "capture_steps", []))
+        metrics["capture_steps"] = len(steps)
+        extensions = [s.extension for s in steps if s.extension is not None]
+        metrics["step_extension_m"] = extensions[0] if extensions else (0.0 if walking else None)
+    if bound is not None:
+        metrics.update(bound)
     return TrialResult(fell, fall_time, recovered, sim.time, ticks, controller.stats.qp_failures, drift,
-                       final_speed, bound, metrics, arrays if keep_log else {})
+                       final_speed, None if bound is None else bound["bound_dv0_mps"], metrics,
+                       arrays if keep_log else {})
