@@ -165,7 +165,8 @@ class PushRecoveryController:
         centres = {f.name: est.sole_positions[f.name][:2] + offsets[f.name] for f in self.robot.feet}
         steps = plan_footsteps(centres["left"], centres["right"], self._walk_request, params)
         pattern = walking_pattern(centres["left"], centres["right"], steps, params, self.control_period,
-                                  g.initial_double_support, g.final_double_support, g.initial_hold)
+                                  g.initial_double_support, g.final_double_support, g.initial_hold,
+                                  start_com=est.com[:2])
         self.gait = GaitPlayer(pattern, est.t, offsets).with_swing_height(g.swing_height)
         self._walk_steps_total = self._walk_request
         self._steps_before_walk = self.steps_taken
@@ -352,6 +353,9 @@ class PushRecoveryController:
                 self.capture_steps.append(self.capture)
                 self._rest_since = None
         step = self.capture
+        if step is not None and est.t - step.start_time < self.tasks.stepping.retarget_until * step.duration:
+            step = self.capture = sc.retarget(step, est.t, est.com, est.com_velocity, soles[step.stance])
+            self.capture_steps[-1] = step
         if step is not None:
             tau = est.t - step.start_time
             z = self.qp.com.target[2]

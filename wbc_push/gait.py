@@ -132,15 +132,16 @@ def _other(side: str) -> str:
 def walking_pattern(left: np.ndarray, right: np.ndarray, footsteps: list[Footstep], params: GaitParameters,
                     period: float, initial_double_support: float = 0.6,
                     final_double_support: float = 1.0, initial_hold: float = 0.8,
-                    gravity: float = GRAVITY) -> WalkingPattern:
+                    start_com: np.ndarray | None = None, gravity: float = GRAVITY) -> WalkingPattern:
     """The COG/ZMP pattern and phases (time from 0) for walking through `footsteps` from the feet's sole
-    centres `left`, `right`, starting and ending at rest."""
+    centres `left`, `right`, starting and ending at rest; it starts with the COG at `start_com` (the measured
+    one; default between the feet), so that it takes over without a jump."""
     omega = math.sqrt(gravity / params.cog_height)
     feet = {"left": np.asarray(left, float)[:2].copy(), "right": np.asarray(right, float)[:2].copy()}
     phases: list[Phase] = []
     zmp_knots: list[tuple[float, np.ndarray]] = []
     t = 0.0
-    centre = 0.5 * (feet["left"] + feet["right"])
+    centre = 0.5 * (feet["left"] + feet["right"]) if start_com is None else np.asarray(start_com, float)[:2].copy()
     zmp_knots.append((t, centre.copy()))
     # Hold the ZMP at the centre first: the DCM anticipates the shift that follows by e^{−ω·hold}, so the
     # pattern starts with the COG at rest (ξ ≈ c) instead of with a velocity step.

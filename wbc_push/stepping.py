@@ -16,6 +16,7 @@ from crossing; when one step cannot reach ξ_td, more steps follow (`plan_captur
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -126,6 +127,20 @@ class StepController:
         normals /= np.linalg.norm(normals, axis=1, keepdims=True)
         offsets = np.einsum("ij,ij->i", normals, support) - self.support_margin
         return bool(np.any(normals @ xi > offsets))
+
+    def retarget(self, step: CaptureStep, t: float, com: np.ndarray, com_velocity: np.ndarray,
+                 stance_sole: np.ndarray) -> CaptureStep:
+        """The same step with its landing point recomputed from the state now and the swing time left
+        (a push still acting when the step started keeps moving the capture point)."""
+        xi = self.capture_point(com, com_velocity)
+        stance_centre = stance_sole[:2] + self.sole_offsets[step.stance]
+        remaining = step.start_time + step.duration - t
+        target = delay_aware_target(xi, stance_centre, self.omega, remaining)
+        side = 1.0 if step.swing == "left" else -1.0
+        landing = limit_step(target, stance_centre, side, self.limits)
+        offset = self.sole_offsets[step.swing]
+        end = np.array([landing[0] - offset[0], landing[1] - offset[1], 0.0])
+        return dataclasses.replace(step, target=end, target_centre=landing)
 
     def plan(self, t: float, com: np.ndarray, com_velocity: np.ndarray, soles: dict[str, np.ndarray],
              swing: str | None = None, reason: str = "capture point outside the support",

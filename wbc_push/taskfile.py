@@ -130,6 +130,7 @@ class SteppingConfig:
     max_width: float
     rest_time: float              # after a capture step, at rest this long before walking resumes
     trigger_time: float           # the capture point must stay outside this long before a step starts
+    retarget_until: float         # the landing point follows the capture point until this share of the swing
 
 
 @dataclass(frozen=True)
@@ -295,6 +296,7 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         max_width=st.number("max_width_m", low=0.05, high=1.5),
         rest_time=st.number("rest_time_s", low=0.0, high=20.0),
         trigger_time=st.number("trigger_time_s", low=0.0, high=1.0),
+        retarget_until=st.number("retarget_until", low=0.0, high=1.0),
     )
     if not stepping.min_width < stepping.max_width:
         raise ConfigError(path, "stepping.max_width_m", f"a number above min_width_m ({stepping.min_width})",

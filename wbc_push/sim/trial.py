@@ -171,8 +171,10 @@ def run_trial(spec: TrialSpec, robot: RobotSpec | None = None, tasks: TaskConfig
         walk_time = (g.initial_hold + g.initial_double_support + (spec.steps + 1) * g.single_support
                      + spec.steps * g.double_support + g.final_double_support)
         st = tasks.stepping
-        duration = max(duration, tasks.trial.settle + walk_time + tasks.trial.walk_rest
-                       + (st.step_time + st.rest_time if spec.push is not None else 0.0))
+        # a push interrupts the walk: one capture step, a rest, then the rest of the walk as a new pattern
+        interruption = (st.step_time + st.rest_time + g.initial_hold + g.initial_double_support
+                        + g.final_double_support + tasks.trial.walk_rest) if spec.push is not None else 0.0
+        duration = max(duration, tasks.trial.settle + walk_time + tasks.trial.walk_rest + interruption)
     log = TrialLog()
     pelvis0 = sim.pelvis_position()
     drift = 0.0
