@@ -163,7 +163,11 @@ class PushRecoveryController:
         offsets = {f.name: (self._heading @ np.array([*f.sole_polygon.mean(axis=0), 0.0]))[:2]
                    for f in self.robot.feet}
         centres = {f.name: est.sole_positions[f.name][:2] + offsets[f.name] for f in self.robot.feet}
-        steps = plan_footsteps(centres["left"], centres["right"], self._walk_request, params)
+        forward = self._heading[:2, 0]
+        trailing = min(centres, key=lambda f: float(forward @ centres[f]))  # the foot behind steps first
+        if abs(float(forward @ (centres["left"] - centres["right"]))) < 1e-3:
+            trailing = "left"
+        steps = plan_footsteps(centres["left"], centres["right"], self._walk_request, params, first=trailing)
         pattern = walking_pattern(centres["left"], centres["right"], steps, params, self.control_period,
                                   g.initial_double_support, g.final_double_support, g.initial_hold,
                                   start_com=est.com[:2])
@@ -335,7 +339,8 @@ class PushRecoveryController:
             if self.gait is not None and push.pushed:
                 ref = self.gait.reference(est.t)
                 phase = self.gait.pattern.phase_at(est.t - self.gait.t0)
-                self._resume_steps = max(self._walk_steps_total - ref.steps_done, 0)
+                remaining = max(self._walk_steps_total - ref.steps_done, 0)
+                self._resume_steps = remaining if self.tasks.stepping.resume_walking else 0
                 self.capture = sc.plan(est.t, est.com, est.com_velocity, soles, swing=ref.swing,
                                        reason=f"{push.push_class.value} push while walking",
                                        planned_centre=phase.swing_to if phase.swing is not None else None)

@@ -147,7 +147,7 @@ def walking_pattern(left: np.ndarray, right: np.ndarray, footsteps: list[Footste
     # pattern starts with the COG at rest (ξ ≈ c) instead of with a velocity step.
     t += initial_hold
     zmp_knots.append((t, centre.copy()))
-    first_stance = _other(footsteps[0].side)
+    first_stance = _other(footsteps[0].side)  # the ZMP moves onto the foot that does not swing first
     phases.append(Phase(0.0, t + initial_double_support, ("left", "right")))
     t += initial_double_support
     zmp_knots.append((t, feet[first_stance].copy()))
