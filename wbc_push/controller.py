@@ -23,7 +23,7 @@ from wbc_push.robot import RobotSpec
 from wbc_push.stepping import CaptureStep, StepController, StepLimits
 from wbc_push.taskfile import TaskConfig
 from wbc_push.types import JointCommand, RobotState
-from wbc_push.wbc.qp import WbcSolution, WholeBodyQP
+from wbc_push.wbc.qp import WbcSolution, WholeBodyQP, polygon_halfplanes
 
 log = logging.getLogger("wbc_push.controller")
 
@@ -136,6 +136,8 @@ class PushRecoveryController:
         self._walk_steps_total = 0
         self._rest_since: float | None = None
         self._outside_since: float | None = None
+        self._support_key: tuple | None = None
+        self._support_hull: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 2)), np.zeros(0))
         self._walk_request: int | None = None
         self._zmp_rate_reference: np.ndarray | None = None
         self._regulating_since: float | None = None
@@ -208,7 +210,7 @@ class PushRecoveryController:
         offsets = {f.name: (heading @ np.array([*f.sole_polygon.mean(axis=0), 0.0]))[:2] for f in self.robot.feet}
         st = self.tasks.stepping
         limits = StepLimits(self.robot.max_step_length, st.min_width, st.max_width)
-        self.step_controller = StepController(self.omega, limits, st.step_time, st.support_margin, offsets)
+        self.step_controller = StepController(self.omega, limits, st.step_time, offsets)
         self.qp.torso.set_target(heading)
         self.qp.pelvis.set_target(heading)
         self.qp.angular_momentum.set_target(np.zeros(3))
@@ -311,7 +313,13 @@ class PushRecoveryController:
         return cmp, moment, push, out
 
 
-    def _support_polygon(self, est: EstimatedState) -> np.ndarray:
+    def _support_halfplanes(self, est: EstimatedState) -> tuple[np.ndarray, np.ndarray]:
+        """Half-planes of the planned stance soles' hull at their anchors, shrunk by the stepping margin;
+        recomputed only when the anchors or the stance change."""
+        key = (self.planned_stance, *(est.sole_positions[f].tobytes() for f in self.planned_stance
+                                      if f in est.sole_positions))
+        if key == self._support_key:
+            return self._support_hull
         points = []
         for foot in self.robot.feet:
             origin = est.sole_positions.get(foot.name)
@@ -319,7 +327,10 @@ class PushRecoveryController:
                 continue
             for x, y in foot.sole_polygon:
                 points.append(origin[:2] + (self._heading @ np.array([x, y, 0.0]))[:2])
-        return convex_hull(np.array(points))
+        hull = convex_hull(np.array(points))
+        self._support_key = key
+        self._support_hull = polygon_halfplanes(hull, self.tasks.stepping.support_margin)
+        return self._support_hull
 
     def _outside_for(self, est: EstimatedState, outside: bool) -> bool:
         if not outside:
@@ -347,7 +358,7 @@ class PushRecoveryController:
                 self.gait = None
             elif self.gait is None and self._walk_request is None and len(self.planned_stance) == 2 \
                     and self._outside_for(est, len(est.stance) == 2 and est.settled
-                                          and sc.needs_step(xi, self._support_polygon(est))):
+                                          and sc.needs_step(xi, self._support_halfplanes(est))):
                 # (both feet felt on the ground, and ξ outside for the trigger time: one odd sample of the
                 # estimate does not start a step)
                 last = self.capture_steps[-1] if self.capture_steps else None

@@ -1,9 +1,22 @@
-"""Push-recovery envelopes: the largest ΔV a controller recovers from, found by bisection."""
+"""Push-recovery envelopes: the largest ΔV a controller recovers from, found by bisection.
+
+An envelope sweep (`wbc-push envelope`) evaluates cells, each a (variant, gait, phase, direction): per seed a
+bisection on ΔV, the cell's dv_max the smallest over the seeds, beside the LIPM capturability bounds ΔV_0,
+ΔV_1 and ΔV_N at the push. Directions are spaced by 360/N degrees starting at 0° (+x); standing uses phase 0.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import csv
+import functools
+import logging
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
+from pathlib import Path
+from typing import TextIO
 
 
 @dataclass(frozen=True)
@@ -34,3 +47,229 @@ def bisect_threshold(succeeds: Callable[[float], bool], low: float, high: float,
         else:
             bad = mid
     return BisectionResult(ok, bad, trials)
+
+
+# --- envelope sweeps: cells, their evaluation and the CSV ---------------------------------------------------
+
+CSV_NAME = "envelope.csv"
+CSV_FIELDS = ("variant", "gait", "phase", "direction_deg", "dv_max_mps", "bound_dv0_mps", "bound_dv1_mps",
+              "bound_dvN_mps", "fraction_of_bound_0", "fraction_of_bound_1", "fraction_of_bound_N", "trials")
+BOUND_KEYS = ("bound_dv0_mps", "bound_dv1_mps", "bound_dvN_mps")
+FRACTION_KEYS = ("fraction_of_bound_0", "fraction_of_bound_1", "fraction_of_bound_N")
+_FLOAT_FIELDS = ("phase", "direction_deg", "dv_max_mps", *BOUND_KEYS, *FRACTION_KEYS)
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One point of an envelope: a controller variant, a gait, a stride phase (walking) and a push direction."""
+
+    variant: str
+    gait: str
+    phase: float
+    direction_deg: float
+
+    @property
+    def key(self) -> tuple[str, str, float, float]:
+        return cell_key(self.variant, self.gait, self.phase, self.direction_deg)
+
+
+def cell_key(variant: str, gait: str, phase: float, direction_deg: float) -> tuple[str, str, float, float]:
+    return variant, gait, round(float(phase), 6), round(float(direction_deg), 6)
+
+
+def directions(n: int) -> list[float]:
+    """N push directions evenly spaced by 360/N degrees, starting at 0° (+x, forward): 2 -> [0, 180]."""
+    if n < 1:
+        raise ValueError(f"need at least one direction, got {n}")
+    return [360.0 * i / n for i in range(n)]
+
+
+def make_cells(variants: Sequence[str], gait: str, n_directions: int, phases: Sequence[float]) -> list[Cell]:
+    """The cells of a sweep in report order: variant, then phase, then direction. Standing uses phase 0 only."""
+    use_phases = [float(p) for p in phases] if gait == "walk" else [0.0]
+    for p in use_phases:
+        if not 0.0 <= p < 1.0:
+            raise ValueError(f"push phase must be in [0, 1), got {p}")
+    return [Cell(v, gait, p, d) for v in variants for p in use_phases for d in directions(n_directions)]
+
+
+def _fraction(dv_max: float, bound: float | None) -> float | None:
+    # A bound of 0 (or none at all) means the COG had already left the support polygon when the push began:
+    # the robot was falling without any push and the fraction is undefined, not zero.
+    if bound is None or not bound > 0.0:
+        return None
+    return round(dv_max / bound, 4)
+
+
+def envelope_row(cell: Cell, dv_max: float, bounds: Mapping[str, float | None], trials: int) -> dict:
+    """A CSV row (as Python values; None = empty) from a cell's threshold and capturability bounds."""
+    row: dict[str, object] = {"variant": cell.variant, "gait": cell.gait, "phase": cell.phase,
+                              "direction_deg": cell.direction_deg, "dv_max_mps": round(dv_max, 4)}
+    for key, fraction_key in zip(BOUND_KEYS, FRACTION_KEYS, strict=True):
+        bound = bounds.get(key)
+        row[key] = None if bound is None else round(float(bound), 4)
+        row[fraction_key] = _fraction(dv_max, None if bound is None else float(bound))
+    row["trials"] = int(trials)
+    return row
+
+
+@dataclass(frozen=True)
+class TrialCellEvaluator:
+    """Evaluates a cell in MuJoCo: per seed, bisection on ΔV in [0, high]; the cell's dv_max is the smallest
+    threshold over the seeds (conservative). The bounds come from the cell's first trial: they depend on the
+    state when the push starts, not on ΔV. Picklable, so that worker processes can run it."""
+
+    robot: str = "g1"
+    tasks: str = "default"
+    body: str = "pelvis"
+    push_duration: float = 0.1
+    seeds: tuple[int, ...] = (0,)
+    tolerance: float = 0.02
+    high: float = 1.2
+    steps: int = 6
+
+    def __call__(self, cell: Cell) -> dict:
+        from wbc_push.sim.trial import PushRequest, TrialSpec, run_trial
+
+        robot, tasks = _load(self.robot, self.tasks)
+        bounds: dict[str, float | None] = {}
+        thresholds, trials = [], 0
+        for seed in self.seeds:
+            def recovered(dv: float, seed: int = seed) -> bool:
+                spec = TrialSpec(robot=self.robot, tasks=self.tasks, variant=cell.variant, gait=cell.gait,
+                                 push=PushRequest(self.body, cell.direction_deg, dv, self.push_duration),
+                                 seed=seed, phase=cell.phase, steps=self.steps)
+                result = run_trial(spec, robot, tasks)
+                if not bounds:
+                    # a robot that fell before the push began has no bounds at all: same as a bound of 0
+                    bounds.update({k: result.metrics.get(k) for k in BOUND_KEYS})
+                return result.recovered
+
+            found = bisect_threshold(recovered, 0.0, self.high, self.tolerance)
+            thresholds.append(found.threshold)
+            trials += found.trials
+        return envelope_row(cell, min(thresholds), bounds, trials)
+
+
+@functools.cache
+def _load(robot: str, tasks: str):
+    from wbc_push.robot import load_robot
+    from wbc_push.taskfile import load_tasks
+
+    return load_robot(robot), load_tasks(tasks)
+
+
+def _format(value: object) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def _parse(row: Mapping[str, str]) -> dict:
+    out: dict[str, object] = {}
+    for key in CSV_FIELDS:
+        text = (row.get(key) or "").strip()
+        if key in _FLOAT_FIELDS:
+            out[key] = float(text) if text else None
+        elif key == "trials":
+            out[key] = int(text)
+        else:
+            out[key] = text
+    return out
+
+
+def read_envelope_csv(path: str | Path) -> list[dict]:
+    """The complete rows of an envelope CSV (a row cut short by an interrupted write is dropped)."""
+    path = Path(path)
+    if not path.exists():
+        return []
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        if reader.fieldnames is not None and tuple(reader.fieldnames) != CSV_FIELDS:
+            raise ValueError(f"{path}: unexpected header {reader.fieldnames}; expected {list(CSV_FIELDS)}")
+        rows = []
+        for raw in reader:
+            try:
+                rows.append(_parse(raw))
+            except (TypeError, ValueError):
+                continue
+    return rows
+
+
+def _duration(seconds: float) -> str:
+    seconds = max(round(seconds), 0)
+    h, rest = divmod(seconds, 3600)
+    m, s = divmod(rest, 60)
+    return f"{h}h{m:02d}m{s:02d}s" if h else f"{m}m{s:02d}s"
+
+
+def _progress(done: int, total: int, row: Mapping, started: float, evaluated: int, remaining: int) -> str:
+    elapsed = time.monotonic() - started
+    eta = elapsed / evaluated * remaining if evaluated else 0.0
+    phase = f" phase {row['phase']:.2f}" if row["gait"] == "walk" else ""
+    fraction = row["fraction_of_bound_N"]
+    return (f"envelope: {done}/{total} cells  {row['variant']} {row['gait']}{phase} {row['direction_deg']:.1f}°: "
+            f"dv_max {row['dv_max_mps']:.3f} m/s, fraction of bound N "
+            f"{'—' if fraction is None else f'{fraction:.2f}'}  elapsed {_duration(elapsed)}  ETA {_duration(eta)}")
+
+
+def _init_worker(log_level: int) -> None:
+    logging.getLogger("wbc_push").setLevel(log_level)
+
+
+def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], out_dir: str | Path,
+                 resume: bool = False, workers: int = 1, progress: TextIO | None = sys.stderr) -> list[dict]:
+    """Evaluate `cells` with `evaluate_cell` and write `out_dir/envelope.csv`, one row appended and flushed as
+    each cell finishes (an interrupted run loses nothing). With `resume`, cells already in the CSV are kept and
+    skipped; without it the CSV starts afresh. `workers` > 1 evaluates cells in that many processes
+    (`evaluate_cell` must then be picklable). Returns the rows of `cells`, in their order."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / CSV_NAME
+    wanted = {c.key for c in cells}
+    kept = read_envelope_csv(path) if resume else []
+    done = {cell_key(r["variant"], r["gait"], r["phase"], r["direction_deg"]): r for r in kept}
+    todo = [c for c in cells if c.key not in done]
+    # rewrite what is kept, so that a row cut short by an interruption does not corrupt the next append
+    tmp = path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(CSV_FIELDS)
+        for row in kept:
+            writer.writerow([_format(row[k]) for k in CSV_FIELDS])
+    tmp.replace(path)
+    total = len(cells)
+    n_done = sum(1 for k in done if k in wanted)
+    if progress is not None and n_done:
+        print(f"envelope: resuming, {n_done}/{total} cells already in {path}", file=progress, flush=True)
+    started = time.monotonic()
+    evaluated = 0
+    with path.open("a", newline="") as f:
+        writer = csv.writer(f)
+
+        def record(row: dict) -> None:
+            nonlocal n_done, evaluated
+            writer.writerow([_format(row[k]) for k in CSV_FIELDS])
+            f.flush()
+            done[cell_key(row["variant"], row["gait"], row["phase"], row["direction_deg"])] = row
+            n_done += 1
+            evaluated += 1
+            if progress is not None:
+                print(_progress(n_done, total, row, started, evaluated, len(todo) - evaluated), file=progress,
+                      flush=True)
+
+        if workers <= 1 or len(todo) <= 1:
+            for cell in todo:
+                record(evaluate_cell(cell))
+        else:
+            level = logging.getLogger("wbc_push").getEffectiveLevel()
+            pool = ProcessPoolExecutor(min(workers, len(todo)), initializer=_init_worker, initargs=(level,))
+            try:
+                futures = [pool.submit(evaluate_cell, cell) for cell in todo]
+                for future in as_completed(futures):
+                    record(future.result())
+            finally:
+                pool.shutdown(wait=True, cancel_futures=True)
+    return [done[c.key] for c in cells]

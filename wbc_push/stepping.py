@@ -112,20 +112,17 @@ class StepController:
     side: a side step). The landing point is the delay-aware target ξ_td about the stance foot, clamped
     to the step limits."""
 
-    def __init__(self, omega: float, limits: StepLimits, step_time: float, support_margin: float,
+    def __init__(self, omega: float, limits: StepLimits, step_time: float,
                  sole_offsets: dict[str, np.ndarray]) -> None:
         self.omega, self.limits, self.step_time = omega, limits, step_time
-        self.support_margin, self.sole_offsets = support_margin, sole_offsets
+        self.sole_offsets = sole_offsets
 
     def capture_point(self, com: np.ndarray, com_velocity: np.ndarray) -> np.ndarray:
         return com[:2] + com_velocity[:2] / self.omega
 
-    def needs_step(self, xi: np.ndarray, support: np.ndarray) -> bool:
-        """ξ outside the support polygon shrunk by the margin (support: CCW polygon, world)."""
-        edges = np.roll(support, -1, axis=0) - support
-        normals = np.column_stack([edges[:, 1], -edges[:, 0]])
-        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-        offsets = np.einsum("ij,ij->i", normals, support) - self.support_margin
+    def needs_step(self, xi: np.ndarray, halfplanes: tuple[np.ndarray, np.ndarray]) -> bool:
+        """ξ outside the support polygon given as outward half-planes N p ≤ d (shrunk by the margin)."""
+        normals, offsets = halfplanes
         return bool(np.any(normals @ xi > offsets))
 
     def retarget(self, step: CaptureStep, t: float, com: np.ndarray, com_velocity: np.ndarray,
