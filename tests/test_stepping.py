@@ -67,3 +67,23 @@ def test_several_steps_when_one_is_not_enough():
     for a, b in zip([np.array([0.0, -0.1]), *large[:-1]], large, strict=True):
         assert abs(b[0] - a[0]) <= limits.max_length + 1e-9
         assert limits.min_width - 1e-9 <= abs(b[1] - a[1]) <= limits.max_width + 1e-9
+
+
+def test_a_capture_step_saves_a_push_that_ankle_and_hip_cannot(g1, tasks):
+    from wbc_push.sim.trial import PushRequest, TrialSpec, run_trial
+
+    push = PushRequest("pelvis", 0.0, 0.45, 0.1)
+    stepping = run_trial(TrialSpec(variant="full", push=push, duration=4.0), g1, tasks)
+    standing = run_trial(TrialSpec(variant="no-stepping", push=push, duration=4.0), g1, tasks)
+    assert standing.fell
+    assert not stepping.fell and stepping.metrics["steps_taken"] >= 1
+    assert push.dv > stepping.metrics["bound_dv0_mps"]  # beyond what the feet alone can capture
+
+
+def test_a_walking_back_push_lengthens_the_step(g1, tasks):
+    from wbc_push.sim.trial import PushRequest, TrialSpec, run_trial
+
+    result = run_trial(TrialSpec(gait="walk", steps=4, phase=0.5, push=PushRequest("pelvis", 0.0, 0.2, 0.1)),
+                       g1, tasks)
+    assert not result.fell
+    assert result.metrics["step_extension_m"] > 0.02
