@@ -11,6 +11,7 @@ import argparse
 import json
 import logging
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -106,6 +107,57 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_envelope(args: argparse.Namespace) -> int:
+    from wbc_push.analysis.envelope_plots import text_table, write_figures, write_summary
+    from wbc_push.controller import make_controller
+    from wbc_push.envelope import TrialCellEvaluator, directions, make_cells, run_envelope
+    from wbc_push.robot import load_robot
+    from wbc_push.taskfile import load_tasks
+
+    variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+    for v in variants:
+        if v not in VARIANTS:
+            raise ValueError(f"unknown controller variant '{v}'; expected one of {list(VARIANTS)}")
+    if args.seeds < 1 or args.workers < 1 or args.high <= 0.0:
+        raise ValueError("--seeds and --workers must be at least 1 and --high positive")
+    phases = [float(p) for p in args.phases.split(",") if p.strip()]
+    robot, tasks = load_robot(args.robot), load_tasks(args.tasks)
+    if args.gait == "walk":
+        for v in variants:
+            if not hasattr(make_controller(v, robot, tasks), "walk"):
+                raise ValueError(f"variant '{v}' cannot walk; leave it out of --variants for --gait walk")
+    cells = make_cells(variants, args.gait, args.directions, phases)
+    evaluate = TrialCellEvaluator(robot=args.robot, tasks=args.tasks, body=args.body,
+                                  push_duration=args.push_duration, seeds=tuple(range(args.seeds)),
+                                  tolerance=args.tolerance, high=args.high, steps=args.steps)
+    # falls are the point of an envelope: their QP warnings would bury the progress lines
+    logging.getLogger("wbc_push").setLevel(logging.ERROR)
+    started = time.monotonic()
+    rows = run_envelope(cells, evaluate, args.out, resume=args.resume, workers=args.workers)
+    elapsed = time.monotonic() - started
+    out = Path(args.out)
+    figures = write_figures(rows, out)
+    command = (f"wbc-push envelope --robot {args.robot} --tasks {args.tasks} --gait {args.gait} "
+               f"--variants {','.join(variants)} --directions {args.directions}"
+               + (f" --phases {args.phases}" if args.gait == "walk" else "")
+               + f" --seeds {args.seeds} --body {args.body} --push-duration {args.push_duration} --high {args.high}"
+               f" --tolerance {args.tolerance} --workers {args.workers} --out {args.out}")
+    notes = [f"robot {args.robot}, task file {args.tasks}, gait {args.gait}, push on {args.body} for "
+             f"{args.push_duration} s; ΔV bisected in [0, {args.high}] m/s to {args.tolerance} m/s, "
+             f"{args.seeds} seed(s)",
+             "directions: " + ", ".join(f"{d:g}°" for d in directions(args.directions))
+             + " (360/N apart from 0° = +x forward; 90° = +y left)",
+             f"wall time of this run: {elapsed:.0f} s on {args.workers} worker(s)"]
+    summary = write_summary(out, rows, figures, command, notes)
+    if args.json:
+        print(json.dumps({"rows": rows, "csv": str(out / "envelope.csv"), "summary": str(summary),
+                          "figures": [str(f) for f in figures], "elapsed_s": round(elapsed, 1)}))
+    else:
+        print(text_table(rows))
+        print(f"\n{len(rows)} cells in {elapsed:.0f} s; {out / 'envelope.csv'}, {summary}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="wbc-push", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -142,6 +194,27 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--no-video", action="store_true", help="skip the rendered GIF")
     demo.add_argument("--json", action="store_true")
     demo.set_defaults(func=cmd_demo)
+
+    envelope = sub.add_parser("envelope", help="push envelopes: largest recovered ΔV per variant, phase, direction")
+    envelope.add_argument("--robot", default="g1", help="robot file: name under robots/ or a path (default g1)")
+    envelope.add_argument("--tasks", default="default", help="task file: name under tasks/ or a path")
+    envelope.add_argument("--gait", default="stand", choices=GAITS)
+    envelope.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated controller variants")
+    envelope.add_argument("--directions", type=int, default=8,
+                          help="N push directions, 360/N degrees apart starting at 0° = +x (2 = 0° and 180°)")
+    envelope.add_argument("--phases", default="0,0.25,0.5,0.75",
+                          help="walking: comma-separated stride phases of the push (standing uses phase 0)")
+    envelope.add_argument("--seeds", type=int, default=1, help="seeds 0..N-1 per cell; dv_max is their minimum")
+    envelope.add_argument("--body", default="pelvis", help="body the push is applied to")
+    envelope.add_argument("--push-duration", type=float, default=0.1, help="seconds the force acts")
+    envelope.add_argument("--high", type=float, default=1.2, help="upper end of the ΔV bisection (m/s)")
+    envelope.add_argument("--tolerance", type=float, default=0.02, help="bisection tolerance on ΔV (m/s)")
+    envelope.add_argument("--steps", type=int, default=6, help="walking: steps in the walk that is pushed")
+    envelope.add_argument("--workers", type=int, default=2, help="worker processes")
+    envelope.add_argument("--resume", action="store_true", help="skip cells already in OUT/envelope.csv")
+    envelope.add_argument("--out", default="out/envelope", help="output folder (default out/envelope)")
+    envelope.add_argument("--json", action="store_true", help="print one JSON object with the rows on stdout")
+    envelope.set_defaults(func=cmd_envelope)
     return parser
 
 

@@ -220,11 +220,13 @@ def _init_worker(log_level: int) -> None:
 
 
 def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], out_dir: str | Path,
-                 resume: bool = False, workers: int = 1, progress: TextIO | None = sys.stderr) -> list[dict]:
+                 resume: bool = False, workers: int = 1, progress: TextIO | bool = True) -> list[dict]:
     """Evaluate `cells` with `evaluate_cell` and write `out_dir/envelope.csv`, one row appended and flushed as
     each cell finishes (an interrupted run loses nothing). With `resume`, cells already in the CSV are kept and
     skipped; without it the CSV starts afresh. `workers` > 1 evaluates cells in that many processes
-    (`evaluate_cell` must then be picklable). Returns the rows of `cells`, in their order."""
+    (`evaluate_cell` must then be picklable). A progress line per finished cell goes to `progress` (True: stderr,
+    False: none). Returns the rows of `cells`, in their order."""
+    stream: TextIO | None = sys.stderr if progress is True else (progress or None)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / CSV_NAME
@@ -242,8 +244,8 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
     tmp.replace(path)
     total = len(cells)
     n_done = sum(1 for k in done if k in wanted)
-    if progress is not None and n_done:
-        print(f"envelope: resuming, {n_done}/{total} cells already in {path}", file=progress, flush=True)
+    if stream is not None and n_done:
+        print(f"envelope: resuming, {n_done}/{total} cells already in {path}", file=stream, flush=True)
     started = time.monotonic()
     evaluated = 0
     with path.open("a", newline="") as f:
@@ -256,8 +258,8 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
             done[cell_key(row["variant"], row["gait"], row["phase"], row["direction_deg"])] = row
             n_done += 1
             evaluated += 1
-            if progress is not None:
-                print(_progress(n_done, total, row, started, evaluated, len(todo) - evaluated), file=progress,
+            if stream is not None:
+                print(_progress(n_done, total, row, started, evaluated, len(todo) - evaluated), file=stream,
                       flush=True)
 
         if workers <= 1 or len(todo) <= 1:

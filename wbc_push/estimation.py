@@ -283,6 +283,7 @@ class StateEstimator:
         self.kalman.reset()
         self._acc_filtered: np.ndarray | None = None
         self._ticks = 0
+        self._load_share = np.full(len(self.feet), 1.0 / len(self.feet))
 
     def _base_rotation(self, imu_quat: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float, float]]:
         w, x, y, z = quat_multiply(tuple(imu_quat.tolist()), self._base_in_imu)
@@ -309,8 +310,14 @@ class StateEstimator:
         if self.anchors is None:
             self.anchors = relative - [0.0, 0.0, relative[:, 2].mean()]
         if len(self.stance) == len(self.feet):
-            q[:3] = (self.anchors - relative).mean(axis=0)
-            v[:3] = R.T @ -velocity.mean(axis=0)
+            # Feet in contact weigh by their load (last tick's): an unloaded foot is the one that slips.
+            weights = self._load_share[:, None]
+            q[:3] = ((self.anchors - relative) * weights).sum(axis=0)
+            v[:3] = R.T @ -(velocity * weights).sum(axis=0)
+            # and a foot carrying little follows where the loaded one says it is (it may have slid)
+            light = self._load_share < self.config.slip_load_share
+            if np.any(light):
+                self.anchors[light, :2] = (q[:3] + relative[light])[:, :2]
         else:
             rows = [i for i, f in enumerate(self.feet) if f in self.stance]
             q[:3] = (self.anchors[rows] - relative[rows]).mean(axis=0)
@@ -326,11 +333,17 @@ class StateEstimator:
             wrenches = self.observer.update(terms, state.tau,
                                             [terms.contacts[f].jacobian for f in self._sole_frames])
         normal = {f: float((rotations[i] @ wrenches[i, :3])[2]) for i, f in enumerate(self.feet)}
+        loads = np.maximum(np.array([normal[f] for f in self.feet]), 0.0)
+        self._load_share = loads / loads.sum() if loads.sum() > 1e-6 else np.full(len(self.feet), 1 / len(self.feet))
         stance = self.contacts.update(normal)
         if stance:
-            for i, f in enumerate(self.feet):  # a foot that lands is anchored where it is now
+            for i, f in enumerate(self.feet):
                 if f in stance and f not in self.stance:
-                    self.anchors[i] = positions[i] - [0.0, 0.0, positions[i][2]]
+                    # A foot that lands is anchored where it is now, unless it comes down where it left
+                    # (a foot that only unloaded): then its old anchor is the better estimate.
+                    landed = positions[i] - [0.0, 0.0, positions[i][2]]
+                    if np.linalg.norm(landed[:2] - self.anchors[i][:2]) > self.config.reanchor_distance:
+                        self.anchors[i] = landed
             self.stance = stance
         zmp, grf = zmp_from_foot_wrenches(positions, rotations, wrenches)
         if not np.all(np.isfinite(zmp)):

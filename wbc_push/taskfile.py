@@ -87,6 +87,8 @@ class EstimationConfig:
     contact_off_fraction: float
     acceleration_cutoff_hz: float  # low-pass on the IMU's horizontal acceleration (push sensing)
     warmup_s: float               # filters settle for this long before pushes are looked for
+    reanchor_distance: float      # a foot landing closer than this to where it left keeps its old anchor
+    slip_load_share: float        # a foot in contact carrying less than this share follows the loaded one
 
 
 @dataclass(frozen=True)
@@ -260,6 +262,8 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         contact_on_fraction=on, contact_off_fraction=off,
         acceleration_cutoff_hz=e.number("acceleration_cutoff_hz", low=0.1, high=1000.0),
         warmup_s=e.number("warmup_s", low=0.0, high=10.0),
+        reanchor_distance=e.number("reanchor_distance_m", low=0.0, high=0.5),
+        slip_load_share=e.number("slip_load_share", low=0.0, high=0.5),
     )
     pm = root.section("push_monitor")
     threshold = pm.number("threshold_m", low=1e-4, high=1.0)
