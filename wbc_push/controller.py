@@ -299,7 +299,10 @@ class PushRecoveryController:
                 self._regulating_since = None
                 self.qp.angular_momentum.weight = 0.0
                 self.qp.torso.set_target(self._heading)
-        if self._regulating_since is None:
+        if self._regulating_since is None or self.capture is not None:
+            # (while a capture step is in the air, the whole body must be free to move: no regulation)
+            self.qp.angular_momentum.weight = 0.0
+            self.qp.torso.set_target(self._heading)
             return cmp, moment, push, None
         share = 1.0
         if self._released_at is not None and est.t - self._released_at > rc.hold:
@@ -362,9 +365,11 @@ class PushRecoveryController:
                 # (both feet felt on the ground, and ξ outside for the trigger time: one odd sample of the
                 # estimate does not start a step)
                 last = self.capture_steps[-1] if self.capture_steps else None
-                recent = last is not None and est.t - (last.start_time + last.duration) < 0.5
-                self.capture = sc.plan(est.t, est.com, est.com_velocity, soles,
-                                       swing=last.stance if recent else None)
+                since_landing = est.t - (last.start_time + last.duration) if last is not None else math.inf
+                if since_landing >= self.tasks.stepping.cooldown:  # let the landed foot take the load first
+                    recent = since_landing < 2.0 * self.tasks.stepping.cooldown
+                    self.capture = sc.plan(est.t, est.com, est.com_velocity, soles,
+                                           swing=last.stance if recent else None)
             if self.capture is not None:
                 self.capture_steps.append(self.capture)
                 self._rest_since = None

@@ -134,6 +134,7 @@ class SteppingConfig:
     trigger_time: float           # the capture point must stay outside this long before a step starts
     retarget_until: float         # the landing point follows the capture point until this share of the swing
     resume_walking: bool          # after a capture step and a rest, walk the steps that were left
+    cooldown: float               # no new standing capture step this soon after a landing
 
 
 @dataclass(frozen=True)
@@ -303,6 +304,7 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         trigger_time=st.number("trigger_time_s", low=0.0, high=1.0),
         retarget_until=st.number("retarget_until", low=0.0, high=1.0),
         resume_walking=st.boolean("resume_walking"),
+        cooldown=st.number("cooldown_s", low=0.0, high=5.0),
     )
     if not stepping.min_width < stepping.max_width:
         raise ConfigError(path, "stepping.max_width_m", f"a number above min_width_m ({stepping.min_width})",
