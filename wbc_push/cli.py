@@ -110,7 +110,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_envelope(args: argparse.Namespace) -> int:
     from wbc_push.analysis.envelope_plots import text_table, write_figures, write_summary
     from wbc_push.controller import make_controller
-    from wbc_push.envelope import TrialCellEvaluator, directions, make_cells, run_envelope
+    from wbc_push.envelope import (
+        TrialCellEvaluator,
+        cell_key,
+        directions,
+        make_cells,
+        read_envelope_csv,
+        run_envelope,
+    )
     from wbc_push.robot import load_robot
     from wbc_push.taskfile import load_tasks
 
@@ -132,10 +139,13 @@ def cmd_envelope(args: argparse.Namespace) -> int:
                                   tolerance=args.tolerance, high=args.high, steps=args.steps)
     # falls are the point of an envelope: their QP warnings would bury the progress lines
     logging.getLogger("wbc_push").setLevel(logging.ERROR)
+    out = Path(args.out)
+    wanted = {c.key for c in cells}
+    resumed = sum(1 for r in read_envelope_csv(out / "envelope.csv")
+                  if cell_key(r["variant"], r["gait"], r["phase"], r["direction_deg"]) in wanted) if args.resume else 0
     started = time.monotonic()
     rows = run_envelope(cells, evaluate, args.out, resume=args.resume, workers=args.workers)
     elapsed = time.monotonic() - started
-    out = Path(args.out)
     figures = write_figures(rows, out)
     command = (f"wbc-push envelope --robot {args.robot} --tasks {args.tasks} --gait {args.gait} "
                f"--variants {','.join(variants)} --directions {args.directions}"
@@ -147,7 +157,8 @@ def cmd_envelope(args: argparse.Namespace) -> int:
              f"{args.seeds} seed(s)",
              "directions: " + ", ".join(f"{d:g}°" for d in directions(args.directions))
              + " (360/N apart from 0° = +x forward; 90° = +y left)",
-             f"wall time of this run: {elapsed:.0f} s on {args.workers} worker(s)"]
+             f"wall time of this run: {elapsed:.0f} s on {args.workers} worker(s)"
+             + (f"; {resumed} of {len(cells)} cells resumed from an earlier run" if resumed else "")]
     summary = write_summary(out, rows, figures, command, notes)
     if args.json:
         print(json.dumps({"rows": rows, "csv": str(out / "envelope.csv"), "summary": str(summary),

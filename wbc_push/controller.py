@@ -299,8 +299,9 @@ class PushRecoveryController:
                 self._regulating_since = None
                 self.qp.angular_momentum.weight = 0.0
                 self.qp.torso.set_target(self._heading)
-        if self._regulating_since is None or self.capture is not None:
-            # (while a capture step is in the air, the whole body must be free to move: no regulation)
+        if self._regulating_since is None or self.capture is not None or self.gait is not None:
+            # (while a capture step is in the air or a walking pattern plays, the whole body must be free to
+            # move: its angular-momentum task breaks the swing, measured in tests and envelopes)
             self.qp.angular_momentum.weight = 0.0
             self.qp.torso.set_target(self._heading)
             return cmp, moment, push, None

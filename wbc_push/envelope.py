@@ -94,8 +94,9 @@ def make_cells(variants: Sequence[str], gait: str, n_directions: int, phases: Se
 
 
 def _fraction(dv_max: float, bound: float | None) -> float | None:
-    # A bound of 0 (or none at all) means the COG had already left the support polygon when the push began:
-    # the robot was falling without any push and the fraction is undefined, not zero.
+    # A bound of 0 (or none at all) means the COG had already left the support polygon, along the push, when
+    # the push began: standing, the robot was falling without any push (pd); walking, the COG is past the
+    # stance foot, as it is in single support. The fraction is then undefined, not zero.
     if bound is None or not bound > 0.0:
         return None
     return round(dv_max / bound, 4)
@@ -205,9 +206,11 @@ def _duration(seconds: float) -> str:
     return f"{h}h{m:02d}m{s:02d}s" if h else f"{m}m{s:02d}s"
 
 
-def _progress(done: int, total: int, row: Mapping, started: float, evaluated: int, remaining: int) -> str:
+def _progress(done: int, total: int, row: Mapping, started: float, evaluated: int, remaining: int,
+              parallel: int = 1) -> str:
     elapsed = time.monotonic() - started
-    eta = elapsed / evaluated * remaining if evaluated else 0.0
+    # `parallel` cells run at once: when the first of them finishes, about that many cells' work is done
+    eta = elapsed / max(evaluated, parallel) * remaining if evaluated else 0.0
     phase = f" phase {row['phase']:.2f}" if row["gait"] == "walk" else ""
     fraction = row["fraction_of_bound_N"]
     return (f"envelope: {done}/{total} cells  {row['variant']} {row['gait']}{phase} {row['direction_deg']:.1f}°: "
@@ -248,6 +251,7 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
         print(f"envelope: resuming, {n_done}/{total} cells already in {path}", file=stream, flush=True)
     started = time.monotonic()
     evaluated = 0
+    parallel = max(1, min(workers, len(todo)))
     with path.open("a", newline="") as f:
         writer = csv.writer(f)
 
@@ -259,15 +263,15 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
             n_done += 1
             evaluated += 1
             if stream is not None:
-                print(_progress(n_done, total, row, started, evaluated, len(todo) - evaluated), file=stream,
-                      flush=True)
+                print(_progress(n_done, total, row, started, evaluated, len(todo) - evaluated, parallel),
+                      file=stream, flush=True)
 
-        if workers <= 1 or len(todo) <= 1:
+        if parallel == 1:
             for cell in todo:
                 record(evaluate_cell(cell))
         else:
             level = logging.getLogger("wbc_push").getEffectiveLevel()
-            pool = ProcessPoolExecutor(min(workers, len(todo)), initializer=_init_worker, initargs=(level,))
+            pool = ProcessPoolExecutor(parallel, initializer=_init_worker, initargs=(level,))
             try:
                 futures = [pool.submit(evaluate_cell, cell) for cell in todo]
                 for future in as_completed(futures):

@@ -183,7 +183,9 @@ def write_summary(out_dir: str | Path, rows: Sequence[Row], figures: Sequence[Pa
     lines += [f"- {n}" for n in notes]
     lines += ["", "dv_max: the largest recovered ΔV (m/s, bisection, smallest over the seeds). ΔV0/ΔV1/ΔVN: LIPM",
               "capturability bounds at the push (0, 1 and N steps). f0/f1/fN: dv_max over each bound; — where the",
-              "bound is 0 (the robot was already falling when the push began).", "", "## Figures", ""]
+              "bound is 0: the COG was already past the support polygon along the push when it began (standing: the",
+              "robot was falling without a push; walking: the COG is past the stance foot in single support).", "",
+              "## Figures", ""]
     for fig in figures:
         lines += [f"### {fig.name}", "", f"![{fig.stem}]({fig.name})", ""]
     lines += ["## Table", "", markdown_table(rows), ""]

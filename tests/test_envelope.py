@@ -1,0 +1,143 @@
+"""Push envelopes: the bisection, the sweep's CSV and resume logic (on a stub cell evaluation), one real run."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from wbc_push.cli import main
+from wbc_push.envelope import (
+    CSV_FIELDS,
+    Cell,
+    bisect_threshold,
+    directions,
+    envelope_row,
+    make_cells,
+    read_envelope_csv,
+    run_envelope,
+)
+
+BOUNDS = {"bound_dv0_mps": 0.3, "bound_dv1_mps": 0.6, "bound_dvN_mps": 0.9}
+
+
+@pytest.mark.parametrize("threshold", [0.0123, 0.37, 1.19])
+def test_bisection_finds_a_known_threshold(threshold):
+    calls = []
+
+    def succeeds(x: float) -> bool:
+        calls.append(x)
+        return x <= threshold
+
+    found = bisect_threshold(succeeds, 0.0, 1.2, 0.01)
+    assert found.threshold <= threshold < found.first_failure
+    assert found.first_failure - found.threshold <= 0.01
+    assert calls[0] == 1.2 and found.trials == len(calls)
+
+
+def test_bisection_reports_high_when_it_succeeds_and_rejects_bad_intervals():
+    assert bisect_threshold(lambda x: True, 0.0, 1.2, 0.01).threshold == 1.2
+    assert bisect_threshold(lambda x: True, 0.0, 1.2, 0.01).trials == 1
+    never = bisect_threshold(lambda x: False, 0.0, 1.2, 0.02)
+    assert never.threshold == 0.0 and never.first_failure <= 0.02
+    with pytest.raises(ValueError):
+        bisect_threshold(lambda x: True, 1.0, 1.0, 0.01)
+    with pytest.raises(ValueError):
+        bisect_threshold(lambda x: True, 0.0, 1.0, 0.0)
+
+
+def test_directions_are_360_over_n_from_zero_and_standing_uses_phase_zero():
+    assert directions(2) == [0.0, 180.0]
+    assert directions(8)[1] == 45.0 and len(directions(8)) == 8
+    stand = make_cells(["full", "pd"], "stand", 4, [0.0, 0.5])
+    assert len(stand) == 8 and {c.phase for c in stand} == {0.0}
+    walk = make_cells(["full"], "walk", 2, [0.0, 0.25, 0.5, 0.75])
+    assert [(c.phase, c.direction_deg) for c in walk[:3]] == [(0.0, 0.0), (0.0, 180.0), (0.25, 0.0)]
+    with pytest.raises(ValueError):
+        make_cells(["full"], "walk", 2, [1.0])
+
+
+def test_a_zero_or_missing_bound_gives_an_empty_fraction():
+    row = envelope_row(Cell("pd", "stand", 0.0, 0.0), 0.0,
+                       {"bound_dv0_mps": 0.0, "bound_dv1_mps": 0.4, "bound_dvN_mps": None}, 7)
+    assert row["fraction_of_bound_0"] is None and row["fraction_of_bound_N"] is None
+    assert row["fraction_of_bound_1"] == 0.0 and row["bound_dvN_mps"] is None
+    full = envelope_row(Cell("full", "stand", 0.0, 90.0), 0.15, BOUNDS, 7)
+    assert full["fraction_of_bound_0"] == pytest.approx(0.5) and full["fraction_of_bound_N"] == pytest.approx(0.1667)
+
+
+def stub_cell(cell: Cell) -> dict:
+    """A cell evaluation without MuJoCo: the threshold is 0.2 m/s plus 1 mm/s per degree."""
+    found = bisect_threshold(lambda dv: dv <= 0.2 + 0.001 * cell.direction_deg, 0.0, 1.2, 0.01)
+    return envelope_row(cell, found.threshold, BOUNDS, found.trials)
+
+
+class FailingAfter:
+    def __init__(self, n: int) -> None:
+        self.n, self.calls = n, []
+
+    def __call__(self, cell: Cell) -> dict:
+        if len(self.calls) == self.n:
+            raise KeyboardInterrupt
+        self.calls.append(cell)
+        return stub_cell(cell)
+
+
+def test_csv_rows_are_written_as_cells_finish_and_resume_skips_them(tmp_path):
+    cells = make_cells(["full", "no-stepping"], "walk", 2, [0.0, 0.5])
+    interrupted = FailingAfter(3)
+    with pytest.raises(KeyboardInterrupt):
+        run_envelope(cells, interrupted, tmp_path, progress=False)
+    with (tmp_path / "envelope.csv").open(newline="") as f:
+        lines = list(csv.reader(f))
+    assert tuple(lines[0]) == CSV_FIELDS and len(lines) == 4       # nothing lost at the interruption
+    # a row cut short by a kill in the middle of a write is dropped, not parsed
+    with (tmp_path / "envelope.csv").open("a") as f:
+        f.write("no-stepping,walk,0.5,180,0.3")
+    resumed = FailingAfter(100)
+    rows = run_envelope(cells, resumed, tmp_path, resume=True, progress=False)
+    assert len(resumed.calls) == len(cells) - 3
+    assert {c.key for c in resumed.calls}.isdisjoint({c.key for c in interrupted.calls})
+    assert [(r["variant"], r["phase"], r["direction_deg"]) for r in rows] == \
+        [(c.variant, c.phase, c.direction_deg) for c in cells]
+    on_disk = read_envelope_csv(tmp_path / "envelope.csv")
+    assert len(on_disk) == len(cells)
+    by_dir = {r["direction_deg"]: r["dv_max_mps"] for r in on_disk}
+    assert by_dir[0.0] == pytest.approx(0.2, abs=0.01) and by_dir[180.0] == pytest.approx(0.38, abs=0.01)
+    again = FailingAfter(100)
+    assert run_envelope(cells, again, tmp_path, resume=True, progress=False) == rows and not again.calls
+    fresh = FailingAfter(100)
+    run_envelope(cells[:2], fresh, tmp_path, resume=False, progress=False)    # no --resume: start afresh
+    assert len(fresh.calls) == 2 and len(read_envelope_csv(tmp_path / "envelope.csv")) == 2
+
+
+def test_parallel_workers_write_every_cell_once(tmp_path, capsys):
+    cells = make_cells(["full"], "stand", 4, [0.0])
+    rows = run_envelope(cells, stub_cell, tmp_path, workers=2)
+    assert [r["direction_deg"] for r in rows] == [0.0, 90.0, 180.0, 270.0]
+    assert sorted(r["direction_deg"] for r in read_envelope_csv(tmp_path / "envelope.csv")) == \
+        [0.0, 90.0, 180.0, 270.0]
+    err = capsys.readouterr().err
+    assert "4/4 cells" in err and "ETA" in err
+
+
+def test_envelope_cli_on_the_g1(tmp_path, capsys):
+    # 4 standing trials (1.2, 0.6, 0.3, 0.45 m/s), the falls among them short: about 10 s
+    assert main(["envelope", "--gait", "stand", "--variants", "full", "--directions", "1", "--tolerance", "0.2",
+                 "--workers", "1", "--out", str(tmp_path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    (row,) = out["rows"]
+    assert row["variant"] == "full" and row["direction_deg"] == 0.0 and row["trials"] >= 3
+    assert 0.1 <= row["dv_max_mps"] <= 0.6
+    assert row["bound_dv0_mps"] == pytest.approx(0.33, abs=0.03)
+    assert row["bound_dv0_mps"] < row["bound_dv1_mps"] < row["bound_dvN_mps"]
+    assert row["fraction_of_bound_0"] == pytest.approx(row["dv_max_mps"] / row["bound_dv0_mps"], abs=1e-3)
+    for name in ("envelope.csv", "summary.md", "polar_stand_full.png", "heatmap_stand.png"):
+        assert (tmp_path / name).exists(), name
+    assert "polar_stand_full.png" in (tmp_path / "summary.md").read_text()
+
+
+def test_envelope_cli_rejects_a_variant_that_cannot_walk(tmp_path, capsys):
+    assert main(["envelope", "--gait", "walk", "--variants", "full,pd", "--out", str(tmp_path)]) == 2
+    assert "pd" in capsys.readouterr().err
