@@ -354,12 +354,20 @@ class PushRecoveryController:
             if self.gait is not None and push.pushed:
                 ref = self.gait.reference(est.t)
                 phase = self.gait.pattern.phase_at(est.t - self.gait.t0)
-                remaining = max(self._walk_steps_total - ref.steps_done, 0)
-                self._resume_steps = remaining if self.tasks.stepping.resume_walking else 0
-                self.capture = sc.plan(est.t, est.com, est.com_velocity, soles, swing=ref.swing,
-                                       reason=f"{push.push_class.value} push while walking",
-                                       planned_centre=phase.swing_to if phase.swing is not None else None)
-                self.gait = None
+                left = phase.start + phase.duration - (est.t - self.gait.t0)
+                st = self.tasks.stepping
+                duration = min(max(left, st.min_swing_time), st.step_time) if phase.swing is not None else None
+                step = sc.plan(est.t, est.com, est.com_velocity, soles, swing=ref.swing,
+                               reason=f"{push.push_class.value} push while walking",
+                               planned_centre=phase.swing_to if phase.swing is not None else None,
+                               duration=duration)
+                # A push the planned footstep already catches (the capture step would land close to it)
+                # does not interrupt the walk.
+                if step.extension is None or abs(step.extension) > self.tasks.stepping.replan_tolerance:
+                    remaining = max(self._walk_steps_total - ref.steps_done, 0)
+                    self._resume_steps = remaining if self.tasks.stepping.resume_walking else 0
+                    self.capture = step
+                    self.gait = None
             elif self.gait is None and self._walk_request is None and len(self.planned_stance) == 2 \
                     and self._outside_for(est, len(est.stance) == 2 and est.settled
                                           and sc.needs_step(xi, self._support_halfplanes(est))):

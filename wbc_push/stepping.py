@@ -141,9 +141,10 @@ class StepController:
 
     def plan(self, t: float, com: np.ndarray, com_velocity: np.ndarray, soles: dict[str, np.ndarray],
              swing: str | None = None, reason: str = "capture point outside the support",
-             planned_centre: np.ndarray | None = None) -> CaptureStep:
+             planned_centre: np.ndarray | None = None, duration: float | None = None) -> CaptureStep:
         """A capture step now; `swing` forces the swing foot (a foot already in the air), else the foot
-        on the side the capture point is heading to, or the one farther from it."""
+        on the side the capture point is heading to, or the one farther from it. `duration`: the swing
+        time (default the configured step time; a swing already under way keeps what it has left)."""
         xi = self.capture_point(com, com_velocity)
         centres = {f: soles[f][:2] + self.sole_offsets[f] for f in soles}
         if swing is None:
@@ -154,11 +155,12 @@ class StepController:
             else:
                 swing = max(centres, key=lambda f: float(np.linalg.norm(centres[f] - xi)))
         stance = "right" if swing == "left" else "left"
-        target = delay_aware_target(xi, centres[stance], self.omega, self.step_time)
+        duration = self.step_time if duration is None else duration
+        target = delay_aware_target(xi, centres[stance], self.omega, duration)
         side = 1.0 if swing == "left" else -1.0
         landing = limit_step(target, centres[stance], side, self.limits)
         offset = self.sole_offsets[swing]
         start = soles[swing].copy()
         end = np.array([landing[0] - offset[0], landing[1] - offset[1], 0.0])
-        return CaptureStep(swing, stance, t, self.step_time, start, end, landing, reason,
+        return CaptureStep(swing, stance, t, duration, start, end, landing, reason,
                            None if planned_centre is None else np.asarray(planned_centre, float)[:2].copy())

@@ -135,6 +135,8 @@ class SteppingConfig:
     retarget_until: float         # the landing point follows the capture point until this share of the swing
     resume_walking: bool          # after a capture step and a rest, walk the steps that were left
     cooldown: float               # no new standing capture step this soon after a landing
+    replan_tolerance: float       # walking: a push is left to the planned step if its capture lands this close
+    min_swing_time: float         # walking: a capture step replacing a swing under way takes at least this
 
 
 @dataclass(frozen=True)
@@ -305,6 +307,8 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         retarget_until=st.number("retarget_until", low=0.0, high=1.0),
         resume_walking=st.boolean("resume_walking"),
         cooldown=st.number("cooldown_s", low=0.0, high=5.0),
+        replan_tolerance=st.number("replan_tolerance_m", low=0.0, high=1.0),
+        min_swing_time=st.number("min_swing_time_s", low=0.05, high=5.0),
     )
     if not stepping.min_width < stepping.max_width:
         raise ConfigError(path, "stepping.max_width_m", f"a number above min_width_m ({stepping.min_width})",
