@@ -136,6 +136,7 @@ class PushRecoveryController:
         self._walk_steps_total = 0
         self._rest_since: float | None = None
         self._outside_since: float | None = None
+        self._release_output: RegulatorOutput | None = None
         self._support_key: tuple | None = None
         self._support_hull: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 2)), np.zeros(0))
         self._walk_request: int | None = None
@@ -309,7 +310,13 @@ class PushRecoveryController:
         if self._released_at is not None and est.t - self._released_at > rc.hold:
             share = max(0.0, 1.0 - (est.t - self._released_at - rc.hold) / max(rc.release, 1e-9))
         momentum = est.terms.momentum[3:]
-        out = self.regulator.update(self.control_period, momentum, moment)
+        if share < 1.0 and self._release_output is not None:
+            # handing back: the impedance state is frozen and faded out, not integrated further (left to
+            # integrate at a falling weight, θ drifts and pulls the momentum with it)
+            out = self._release_output
+        else:
+            out = self.regulator.update(self.control_period, momentum, moment)
+            self._release_output = out
         self.qp.angular_momentum.weight = share * self._momentum_weight
         self.qp.angular_momentum.set_target(momentum, out.momentum_rate)
         roll, pitch = share * out.angle
