@@ -7,8 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
+from wbc_push.capturability import polygon_halfplanes
 from wbc_push.robot import standing_configuration
-from wbc_push.wbc.qp import WholeBodyQP, contact_wrench_inequalities, polygon_halfplanes
+from wbc_push.wbc.qp import WholeBodyQP, contact_wrench_inequalities
 from wbc_push.wbc.terms import compute_model_terms
 
 STANCE = ("left", "right")

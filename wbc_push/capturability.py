@@ -41,15 +41,22 @@ def convex_hull(points: np.ndarray) -> np.ndarray:
     return np.array(lower[:-1] + upper[:-1])
 
 
+def polygon_halfplanes(polygon: np.ndarray, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Outward unit normals N (k×2) and offsets d (k) with N p ≤ d inside a CCW convex polygon shrunk by margin."""
+    edges = np.roll(polygon, -1, axis=0) - polygon
+    normals = np.column_stack([edges[:, 1], -edges[:, 0]])
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    offsets = np.einsum("ij,ij->i", normals, polygon) - margin
+    return normals, offsets
+
+
 def distance_to_edge(point: np.ndarray, direction_rad: float, polygon: np.ndarray) -> float:
     """Distance from `point` (inside the CCW convex `polygon`) to its boundary along `direction_rad`.
 
     Negative when the point is already outside in that direction (then the 0-step bound is 0).
     """
     d = np.array([np.cos(direction_rad), np.sin(direction_rad)])
-    edges = np.roll(polygon, -1, axis=0) - polygon
-    normals = np.column_stack([edges[:, 1], -edges[:, 0]])
-    offsets = np.einsum("ij,ij->i", normals, polygon)
+    normals, offsets = polygon_halfplanes(polygon)
     along = normals @ d
     slack = offsets - normals @ point
     forward = along > 1e-12

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from wbc_push.capturability import convex_hull
+from wbc_push.capturability import convex_hull, polygon_halfplanes
 from wbc_push.cmp import PushMonitor, PushState, cmp_position, cog_moment
 from wbc_push.estimation import EstimatedState, StateEstimator, yaw_rotation
 from wbc_push.gait import GaitParameters, GaitPlayer, plan_footsteps, swing_trajectory, walking_pattern
@@ -23,7 +23,7 @@ from wbc_push.robot import RobotSpec
 from wbc_push.stepping import CaptureStep, StepController, StepLimits
 from wbc_push.taskfile import TaskConfig
 from wbc_push.types import JointCommand, RobotState
-from wbc_push.wbc.qp import WbcSolution, WholeBodyQP, polygon_halfplanes
+from wbc_push.wbc.qp import WbcSolution, WholeBodyQP
 
 log = logging.getLogger("wbc_push.controller")
 
@@ -174,7 +174,7 @@ class PushRecoveryController:
         pattern = walking_pattern(centres["left"], centres["right"], steps, params, self.control_period,
                                   g.initial_double_support, g.final_double_support, g.initial_hold,
                                   start_com=est.com[:2])
-        self.gait = GaitPlayer(pattern, est.t, offsets).with_swing_height(g.swing_height)
+        self.gait = GaitPlayer(pattern, est.t, offsets, g.swing_height)
         self._walk_steps_total = self._walk_request
         self._steps_before_walk = self.steps_taken
         self._walk_request = None

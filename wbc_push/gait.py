@@ -210,8 +210,10 @@ class GaitReference:
 class GaitPlayer:
     """Plays a `WalkingPattern` from time `t0`; `sole_offsets` maps each foot's sole centre to its sole frame."""
 
-    def __init__(self, pattern: WalkingPattern, t0: float, sole_offsets: dict[str, np.ndarray]) -> None:
+    def __init__(self, pattern: WalkingPattern, t0: float, sole_offsets: dict[str, np.ndarray],
+                 swing_height: float) -> None:
         self.pattern, self.t0, self.sole_offsets = pattern, t0, sole_offsets
+        self.swing_height = swing_height
 
     def reference(self, t: float) -> GaitReference:
         p = self.pattern
@@ -225,16 +227,10 @@ class GaitPlayer:
         if swing is not None:
             offset = np.array([*self.sole_offsets[swing], 0.0])
             pos, vel, acc = swing_trajectory(phase.swing_from - offset, phase.swing_to - offset,
-                                             self._height, phase.duration, tr - phase.start)
+                                             self.swing_height, phase.duration, tr - phase.start)
         stance = ("left", "right") if finished else phase.stance
         return GaitReference(p.com[k], p.com_velocity[k], p.com_acceleration[k], p.zmp_rate[k], stance, swing,
                              pos, vel, acc, steps_done, finished)
-
-    _height = 0.0
-
-    def with_swing_height(self, height: float) -> GaitPlayer:
-        self._height = height
-        return self
 
 
 @dataclass(frozen=True)

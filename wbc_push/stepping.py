@@ -129,15 +129,19 @@ class StepController:
                  stance_sole: np.ndarray) -> CaptureStep:
         """The same step with its landing point recomputed from the state now and the swing time left
         (a push still acting when the step started keeps moving the capture point)."""
-        xi = self.capture_point(com, com_velocity)
         stance_centre = stance_sole[:2] + self.sole_offsets[step.stance]
-        remaining = step.start_time + step.duration - t
-        target = delay_aware_target(xi, stance_centre, self.omega, remaining)
-        side = 1.0 if step.swing == "left" else -1.0
-        landing = limit_step(target, stance_centre, side, self.limits)
-        offset = self.sole_offsets[step.swing]
-        end = np.array([landing[0] - offset[0], landing[1] - offset[1], 0.0])
+        landing, end = self._landing(self.capture_point(com, com_velocity), stance_centre, step.swing,
+                                     step.start_time + step.duration - t)
         return dataclasses.replace(step, target=end, target_centre=landing)
+
+    def _landing(self, xi: np.ndarray, stance_centre: np.ndarray, swing: str,
+                 time_left: float) -> tuple[np.ndarray, np.ndarray]:
+        """Landing sole centre (x, y): the delay-aware target clamped to the limits; and the swing sole frame's
+        end point (x, y, 0) that puts the centre there."""
+        target = delay_aware_target(xi, stance_centre, self.omega, time_left)
+        landing = limit_step(target, stance_centre, 1.0 if swing == "left" else -1.0, self.limits)
+        offset = self.sole_offsets[swing]
+        return landing, np.array([landing[0] - offset[0], landing[1] - offset[1], 0.0])
 
     def plan(self, t: float, com: np.ndarray, com_velocity: np.ndarray, soles: dict[str, np.ndarray],
              swing: str | None = None, reason: str = "capture point outside the support",
@@ -156,11 +160,6 @@ class StepController:
                 swing = max(centres, key=lambda f: float(np.linalg.norm(centres[f] - xi)))
         stance = "right" if swing == "left" else "left"
         duration = self.step_time if duration is None else duration
-        target = delay_aware_target(xi, centres[stance], self.omega, duration)
-        side = 1.0 if swing == "left" else -1.0
-        landing = limit_step(target, centres[stance], side, self.limits)
-        offset = self.sole_offsets[swing]
-        start = soles[swing].copy()
-        end = np.array([landing[0] - offset[0], landing[1] - offset[1], 0.0])
-        return CaptureStep(swing, stance, t, duration, start, end, landing, reason,
+        landing, end = self._landing(xi, centres[stance], swing, duration)
+        return CaptureStep(swing, stance, t, duration, soles[swing].copy(), end, landing, reason,
                            None if planned_centre is None else np.asarray(planned_centre, float)[:2].copy())

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from wbc_push.capturability import polygon_halfplanes
 from wbc_push.robot import FootSpec, RobotSpec
 from wbc_push.taskfile import WbcConfig
 from wbc_push.wbc.solvers import INFINITY, QpProblem, make_solver
@@ -25,15 +26,6 @@ from wbc_push.wbc.terms import ModelTerms
 
 BASE_DOFS = 6
 WRENCH = 6
-
-
-def polygon_halfplanes(polygon: np.ndarray, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Outward normals N (k×2) and offsets d (k) with N p ≤ d inside a CCW convex polygon shrunk by margin."""
-    edges = np.roll(polygon, -1, axis=0) - polygon
-    normals = np.column_stack([edges[:, 1], -edges[:, 0]])
-    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    offsets = np.einsum("ij,ij->i", normals, polygon) - margin
-    return normals, offsets
 
 
 def contact_wrench_inequalities(foot: FootSpec, mu: float, margin: float,
