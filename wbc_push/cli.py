@@ -107,6 +107,20 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from wbc_push.analysis.reproduce import run_reproduce
+
+    summary = run_reproduce(robot=args.robot, tasks=args.tasks, out_dir=Path(args.out), workers=args.workers,
+                            progress=not args.json)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"reproduce report written to {Path(summary['report']).resolve()}")
+        for name, ok in summary["checks"].items():
+            print(f"  {name}: {'yes' if ok else 'no'}")
+    return 0
+
+
 def cmd_envelope(args: argparse.Namespace) -> int:
     from wbc_push.analysis.envelope_plots import text_table, write_figures, write_summary
     from wbc_push.controller import make_controller
@@ -205,6 +219,14 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--no-video", action="store_true", help="skip the rendered GIF")
     demo.add_argument("--json", action="store_true")
     demo.set_defaults(func=cmd_demo)
+
+    reproduce = sub.add_parser("reproduce", help="the paper's walking push experiments (§III), with a report")
+    reproduce.add_argument("--robot", default="g1", help="robot file: name under robots/ or a path (default g1)")
+    reproduce.add_argument("--tasks", default="paper", help="task file (default paper: the paper's slow walk)")
+    reproduce.add_argument("--out", default="out/reproduce", help="output folder (default out/reproduce)")
+    reproduce.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    reproduce.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    reproduce.set_defaults(func=cmd_reproduce)
 
     envelope = sub.add_parser("envelope", help="push envelopes: largest recovered ΔV per variant, phase, direction")
     envelope.add_argument("--robot", default="g1", help="robot file: name under robots/ or a path (default g1)")

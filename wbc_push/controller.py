@@ -53,6 +53,7 @@ class TickInfo:
     cog_moment: np.ndarray | None = None
     push: PushState | None = None
     regulator: RegulatorOutput | None = None
+    zmp_reference: np.ndarray | None = None   # the walking pattern's ZMP, else the COG target's ground point
 
 
 def rotation_roll_pitch(roll: float, pitch: float) -> np.ndarray:
@@ -141,6 +142,7 @@ class PushRecoveryController:
         self._support_hull: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 2)), np.zeros(0))
         self._walk_request: int | None = None
         self._zmp_rate_reference: np.ndarray | None = None
+        self._pattern_zmp: np.ndarray | None = None
         self._regulating_since: float | None = None
         self._released_at: float | None = None
         self.qp.angular_momentum.weight = 0.0
@@ -183,9 +185,11 @@ class PushRecoveryController:
         """Set the COG, stance and swing-foot targets from the pattern; returns the planned ZMP rate."""
         if self._walk_request is not None and est.settled:
             self._start_walking(est)
+        self._pattern_zmp = None
         if self.gait is None:
             return None
         ref = self.gait.reference(est.t)
+        self._pattern_zmp = ref.zmp
         z = self.qp.com.target[2]
         self.qp.com.set_target(np.array([*ref.com, z]), np.array([*ref.com_velocity, 0.0]),
                                np.array([*ref.com_acceleration, 0.0]))
@@ -262,8 +266,9 @@ class PushRecoveryController:
             q_next = state.q + state.dq * dt + 0.5 * a * dt * dt
             command = clip_command(self.robot, q_next, state.dq + a * dt, solution.tau, safe=False)
             self._last_tau = command.tau
+        zmp_reference = self._pattern_zmp if self._pattern_zmp is not None else self.qp.com.target[:2].copy()
         self.last_info = TickInfo(est, solution, est.com, est.com_velocity, time.perf_counter() - start,
-                                  cmp, moment, push, regulated)
+                                  cmp, moment, push, regulated, zmp_reference)
         return command
 
     def _sense_push(self, est: EstimatedState) -> tuple[np.ndarray, np.ndarray, PushState, RegulatorOutput | None]:
@@ -302,7 +307,8 @@ class PushRecoveryController:
                 self.qp.torso.set_target(self._heading)
         if self._regulating_since is None or self.capture is not None or self.gait is not None:
             # (while a capture step is in the air or a walking pattern plays, the whole body must be free to
-            # move: its angular-momentum task breaks the swing, measured in tests and envelopes)
+            # move: its angular-momentum task breaks the swing, measured in tests and envelopes; while
+            # walking, θ integrates the gait's own momentum and drifts to its limit within a step)
             self.qp.angular_momentum.weight = 0.0
             self.qp.torso.set_target(self._heading)
             return cmp, moment, push, None
@@ -358,7 +364,11 @@ class PushRecoveryController:
             (f.name for f in self.robot.feet), self.qp.contact_frames, strict=True)}
         if self.capture is None and sc is not None:
             xi = sc.capture_point(est.com, est.com_velocity)
-            if self.gait is not None and push.pushed:
+            # While walking, a detected push gets a capture step only once the capture point has left the
+            # planned support for the trigger time: a push the stance foot can take (a slow gait's single
+            # support) is left to the ankle and the pattern.
+            if self.gait is not None and self._outside_for(
+                    est, push.pushed and sc.needs_step(xi, self._support_halfplanes(est))):
                 ref = self.gait.reference(est.t)
                 phase = self.gait.pattern.phase_at(est.t - self.gait.t0)
                 left = phase.start + phase.duration - (est.t - self.gait.t0)

@@ -197,6 +197,7 @@ class GaitReference:
     com: np.ndarray                    # (x, y)
     com_velocity: np.ndarray
     com_acceleration: np.ndarray
+    zmp: np.ndarray                    # the pattern's ZMP (x, y)
     zmp_rate: np.ndarray
     stance: tuple[str, ...]
     swing: str | None
@@ -229,7 +230,8 @@ class GaitPlayer:
             pos, vel, acc = swing_trajectory(phase.swing_from - offset, phase.swing_to - offset,
                                              self.swing_height, phase.duration, tr - phase.start)
         stance = ("left", "right") if finished else phase.stance
-        return GaitReference(p.com[k], p.com_velocity[k], p.com_acceleration[k], p.zmp_rate[k], stance, swing,
+        return GaitReference(p.com[k], p.com_velocity[k], p.com_acceleration[k], p.zmp[k], p.zmp_rate[k], stance,
+                             swing,
                              pos, vel, acc, steps_done, finished)
 
 

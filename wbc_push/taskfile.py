@@ -173,7 +173,7 @@ def _merged(base: dict, override: dict) -> dict:
     return out
 
 
-def _read_with_extends(path: Path, seen: tuple[Path, ...] = ()) -> dict:
+def read_task_table(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     """A task file may start with `extends = "<name>"`: its tables override that file's, key by key."""
     data = load_toml(path)
     parent = data.pop("extends", None)
@@ -184,13 +184,13 @@ def _read_with_extends(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     parent_path = resolve_data_file("tasks", parent)
     if parent_path.resolve() in seen:
         raise ConfigError(path, "extends", "a chain of task files without a cycle", parent)
-    return _merged(_read_with_extends(parent_path, (*seen, path.resolve())), data)
+    return _merged(read_task_table(parent_path, (*seen, path.resolve())), data)
 
 
 def load_tasks(name_or_path: str = "default") -> TaskConfig:
     """Load and validate `tasks/<name>.toml` (or a path to a task file)."""
     path = resolve_data_file("tasks", name_or_path)
-    root = Section(path, _read_with_extends(path))
+    root = Section(path, read_task_table(path))
     w = root.section("wbc")
     solver = w.string("solver")
     if solver not in SOLVERS_NATIVE:

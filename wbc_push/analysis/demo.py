@@ -24,11 +24,11 @@ import mujoco
 import numpy as np
 
 from wbc_push.analysis.plots import PushPlot, RegulatorRun, plot_overview, plot_push, plot_regulator_effect
-from wbc_push.config import ConfigError, Section, load_toml
+from wbc_push.config import ConfigError, Section
 from wbc_push.robot import RobotSpec, load_robot
 from wbc_push.sim.simulation import Simulation
 from wbc_push.sim.trial import PushRequest, TrialResult, TrialSpec, run_trial, support_polygon
-from wbc_push.taskfile import TaskConfig, load_tasks
+from wbc_push.taskfile import TaskConfig, load_tasks, read_task_table
 
 DEMO_KEYS = ("dv_mps", "directions_deg", "push_duration_s", "push_body", "video_fps", "video_width",
              "video_height", "camera_distance_m", "camera_elevation_deg", "camera_azimuth_offset_deg")
@@ -86,7 +86,7 @@ def _directions(sec: Section, key: str) -> tuple[float, ...]:
 def load_demo_settings(tasks: TaskConfig) -> DemoSettings:
     """Read and validate the `[demo]` table of the task file behind `tasks`."""
     path = tasks.path
-    root = Section(path, load_toml(path))
+    root = Section(path, read_task_table(path))
     if not root.has("demo"):
         raise ConfigError(path, "demo", "a [demo] table (see tasks/default.toml)")
     sec = root.section("demo")

@@ -135,6 +135,15 @@ class Simulation:
     def pelvis_position(self) -> np.ndarray:
         return self.data.xpos[self.index.base_body].copy()
 
+    def foot_positions(self) -> np.ndarray:
+        """Sole centres of the feet in robot-file order, world (n_feet, 3)."""
+        centres = []
+        for foot, body in zip(self.robot.feet, self.index.foot_bodies, strict=True):
+            R = self.data.xmat[body].reshape(3, 3)
+            centroid = foot.sole_polygon.mean(axis=0)
+            centres.append(self.data.xpos[body] + R @ (foot.sole_offset + np.array([centroid[0], centroid[1], 0.0])))
+        return np.array(centres)
+
     def pelvis_roll_pitch(self) -> tuple[float, float]:
         w, x, y, z = self.data.xquat[self.index.base_body]
         roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))

@@ -74,7 +74,7 @@ class TrialLog:
 
     FIELDS = ("t", "com_true", "com_vel_true", "com_est", "com_vel_est", "zmp_true", "zmp_est", "zmp_measured",
               "cmp", "cog_moment", "am_true", "regulator_angle", "pushed", "push_direction_deg", "pelvis",
-              "push_active", "qp_ok", "step_time_s", "tau_cmd")
+              "push_active", "qp_ok", "step_time_s", "tau_cmd", "zmp_reference", "feet")
 
     def __init__(self) -> None:
         self.columns: dict[str, list] = {k: [] for k in self.FIELDS}
@@ -105,6 +105,9 @@ class TrialLog:
         c["push_direction_deg"].append(push.direction_deg if push is not None and push.direction_deg is not None
                                        else np.nan)
         c["step_time_s"].append(info.step_time_s if info is not None else np.nan)
+        c["zmp_reference"].append(info.zmp_reference if info is not None and info.zmp_reference is not None
+                                  else nan2)
+        c["feet"].append(sim.foot_positions())
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(v) for k, v in self.columns.items()}
