@@ -122,6 +122,24 @@ def test_parallel_workers_write_every_cell_once(tmp_path, capsys):
     assert "4/4 cells" in err and "ETA" in err
 
 
+def test_a_local_dask_cluster_evaluates_every_cell_and_rows_are_written_here(tmp_path):
+    cells = make_cells(["full", "no-stepping"], "stand", 4, [0.0])
+    rows = run_envelope(cells, stub_cell, tmp_path, workers=2, executor="dask", progress=False)
+    assert rows == [stub_cell(c) for c in cells]
+    assert len(read_envelope_csv(tmp_path / "envelope.csv")) == len(cells)
+    # resumed on processes, nothing is evaluated again
+    again = FailingAfter(0)
+    assert run_envelope(cells, again, tmp_path, resume=True, workers=2, progress=False) == rows
+
+
+def test_executor_choices_are_checked(tmp_path):
+    cells = make_cells(["full"], "stand", 2, [0.0])
+    with pytest.raises(ValueError, match="unknown executor 'ray'"):
+        run_envelope(cells, stub_cell, tmp_path, workers=2, executor="ray", progress=False)
+    with pytest.raises(ValueError, match="--scheduler needs --executor dask"):
+        run_envelope(cells, stub_cell, tmp_path, workers=2, scheduler="tcp://127.0.0.1:1", progress=False)
+
+
 def test_envelope_cli_on_the_g1(tmp_path, capsys):
     # 4 standing trials (1.2, 0.6, 0.3, 0.45 m/s), the falls among them short: about 10 s
     assert main(["envelope", "--gait", "stand", "--variants", "full", "--directions", "1", "--tolerance", "0.2",

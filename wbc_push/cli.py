@@ -17,6 +17,7 @@ from pathlib import Path
 
 from wbc_push.config import ConfigError
 from wbc_push.controller import VARIANTS
+from wbc_push.envelope import EXECUTORS
 from wbc_push.sim.trial import GAITS, PushRequest, TrialResult, TrialSpec, run_trial
 
 
@@ -158,14 +159,16 @@ def cmd_envelope(args: argparse.Namespace) -> int:
     resumed = sum(1 for r in read_envelope_csv(out / "envelope.csv")
                   if cell_key(r["variant"], r["gait"], r["phase"], r["direction_deg"]) in wanted) if args.resume else 0
     started = time.monotonic()
-    rows = run_envelope(cells, evaluate, args.out, resume=args.resume, workers=args.workers)
+    rows = run_envelope(cells, evaluate, args.out, resume=args.resume, workers=args.workers,
+                        executor=args.executor, scheduler=args.scheduler)
     elapsed = time.monotonic() - started
     figures = write_figures(rows, out)
     command = (f"wbc-push envelope --robot {args.robot} --tasks {args.tasks} --gait {args.gait} "
                f"--variants {','.join(variants)} --directions {args.directions}"
                + (f" --phases {args.phases}" if args.gait == "walk" else "")
                + f" --seeds {args.seeds} --body {args.body} --push-duration {args.push_duration} --high {args.high}"
-               f" --tolerance {args.tolerance} --workers {args.workers} --out {args.out}")
+               f" --tolerance {args.tolerance} --workers {args.workers} --executor {args.executor}"
+               + (f" --scheduler {args.scheduler}" if args.scheduler else "") + f" --out {args.out}")
     notes = [f"robot {args.robot}, task file {args.tasks}, gait {args.gait}, push on {args.body} for "
              f"{args.push_duration} s; ΔV bisected in [0, {args.high}] m/s to {args.tolerance} m/s, "
              f"{args.seeds} seed(s)",
@@ -244,6 +247,11 @@ def build_parser() -> argparse.ArgumentParser:
     envelope.add_argument("--tolerance", type=float, default=0.02, help="bisection tolerance on ΔV (m/s)")
     envelope.add_argument("--steps", type=int, default=6, help="walking: steps in the walk that is pushed")
     envelope.add_argument("--workers", type=int, default=2, help="worker processes")
+    envelope.add_argument("--executor", default="process", choices=EXECUTORS,
+                          help="process: local worker processes; dask: a Dask distributed cluster (the "
+                               "'distributed' extra), local unless --scheduler is given")
+    envelope.add_argument("--scheduler", default=None,
+                          help="Dask scheduler address (tcp://host:8786) of an existing cluster; --executor dask")
     envelope.add_argument("--resume", action="store_true", help="skip cells already in OUT/envelope.csv")
     envelope.add_argument("--out", default="out/envelope", help="output folder (default out/envelope)")
     envelope.add_argument("--json", action="store_true", help="print one JSON object with the rows on stdout")

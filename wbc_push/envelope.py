@@ -7,16 +7,19 @@ bisection on ΔV, the cell's dv_max the smallest over the seeds, beside the LIPM
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import functools
 import logging
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
+
+EXECUTORS = ("process", "dask")
 
 
 @dataclass(frozen=True)
@@ -222,13 +225,53 @@ def _init_worker(log_level: int) -> None:
     logging.getLogger("wbc_push").setLevel(log_level)
 
 
+@contextlib.contextmanager
+def cell_executor(kind: str, workers: int, scheduler: str | None = None) -> Iterator[Executor]:
+    """A `concurrent.futures` executor for the cells: local processes ("process"), or a Dask distributed
+    cluster ("dask": the scheduler at `scheduler`, e.g. ``tcp://10.0.0.5:8786``, else a local cluster of
+    `workers` single-threaded worker processes). Dask is the optional `distributed` extra."""
+    level = logging.getLogger("wbc_push").getEffectiveLevel()
+    if kind == "process":
+        if scheduler is not None:
+            raise ValueError("--scheduler needs --executor dask")
+        pool = ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(level,))
+        try:
+            yield pool
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+        return
+    if kind != "dask":
+        raise ValueError(f"unknown executor '{kind}'; expected one of {list(EXECUTORS)}")
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError as exc:
+        raise ValueError("--executor dask needs Dask distributed: pip install -e '.[distributed]'") from exc
+    logging.getLogger("distributed").setLevel(max(level, logging.WARNING))   # its start/stop chatter
+    with contextlib.ExitStack() as stack:
+        if scheduler is None:
+            cluster = stack.enter_context(LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                                       dashboard_address=None))
+            client = stack.enter_context(Client(cluster))
+        else:
+            client = stack.enter_context(Client(scheduler))
+        client.run(_init_worker, level)
+        executor = client.get_executor(pure=False)   # a cell is a simulation, never a cached result
+        try:
+            yield executor
+        finally:
+            executor.shutdown(wait=False)
+
+
 def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], out_dir: str | Path,
-                 resume: bool = False, workers: int = 1, progress: TextIO | bool = True) -> list[dict]:
+                 resume: bool = False, workers: int = 1, progress: TextIO | bool = True,
+                 executor: str = "process", scheduler: str | None = None) -> list[dict]:
     """Evaluate `cells` with `evaluate_cell` and write `out_dir/envelope.csv`, one row appended and flushed as
     each cell finishes (an interrupted run loses nothing). With `resume`, cells already in the CSV are kept and
-    skipped; without it the CSV starts afresh. `workers` > 1 evaluates cells in that many processes
-    (`evaluate_cell` must then be picklable). A progress line per finished cell goes to `progress` (True: stderr,
-    False: none). Returns the rows of `cells`, in their order."""
+    skipped; without it the CSV starts afresh. `workers` > 1 evaluates cells in that many processes, and
+    `executor` = "dask" on a Dask distributed cluster (`scheduler`'s, else a local one; see `cell_executor`);
+    `evaluate_cell` must then be picklable. Rows are always written here, in the calling process. A progress
+    line per finished cell goes to `progress` (True: stderr, False: none). Returns the rows of `cells`, in
+    their order."""
     stream: TextIO | None = sys.stderr if progress is True else (progress or None)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -266,16 +309,12 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
                 print(_progress(n_done, total, row, started, evaluated, len(todo) - evaluated, parallel),
                       file=stream, flush=True)
 
-        if parallel == 1:
+        if parallel == 1 and executor == "process" and scheduler is None:
             for cell in todo:
                 record(evaluate_cell(cell))
-        else:
-            level = logging.getLogger("wbc_push").getEffectiveLevel()
-            pool = ProcessPoolExecutor(parallel, initializer=_init_worker, initargs=(level,))
-            try:
+        elif todo:
+            with cell_executor(executor, parallel, scheduler) as pool:
                 futures = [pool.submit(evaluate_cell, cell) for cell in todo]
                 for future in as_completed(futures):
                     record(future.result())
-            finally:
-                pool.shutdown(wait=True, cancel_futures=True)
     return [done[c.key] for c in cells]
