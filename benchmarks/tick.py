@@ -21,7 +21,11 @@ both solvers see the same numbers. Known differences: PlaCo has no angular-momen
 solver (ours has one, 3 rows), no minimum normal force or torsion bound in its planar contact, and it
 regularises torques (``torque_cost``) where we regularise accelerations and wrenches.
 
-    .venv/bin/python benchmarks/tick.py --robot g1 [--ticks N] [--json]
+3. ``walking_single_support``: the same `step()` while the robot walks (task file gait), split into its
+   stages (`wbc_push.controller.STAGES`: estimator, gait, push monitor, regulator, stepping, QP build, QP
+   solve, QP finish), medians over the single-support ticks.
+
+    .venv/bin/python benchmarks/tick.py --robot g1 [--ticks N] [--walk-steps N] [--json]
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ from typing import Any
 import numpy as np
 import placo
 
-from wbc_push.controller import PushRecoveryController
+from wbc_push.controller import STAGES, PushRecoveryController
 from wbc_push.estimation import yaw_rotation
 from wbc_push.robot import RobotSpec, load_robot, standing_configuration
 from wbc_push.sim.simulation import Simulation
@@ -114,6 +118,37 @@ def measure_controller(robot: RobotSpec, tasks: TaskConfig, ticks: int, warmup: 
         "fallen": bool(sim.fallen(tasks.trial)),
         "safe_commands": int(sum(ctrl.stats.failure_reasons.values())),
     }
+    return timing
+
+
+def measure_walking_stages(robot: RobotSpec, tasks: TaskConfig, ticks: int, steps: int) -> Timing:
+    """Closed loop, walking `steps` steps with the task file's gait after the trial's settle time; per-stage
+    times (`controller.STAGES`) of the ticks in single support, up to `ticks` of them."""
+    sim = Simulation(robot, tasks.sim)
+    ctrl = PushRecoveryController(robot, tasks, sim.control_period)
+    timing = Timing()
+    g = tasks.gait
+    walk_time = (g.initial_hold + g.initial_double_support + (steps + 1) * (g.single_support + g.double_support)
+                 + g.final_double_support)
+    requested = False
+    while sim.time < tasks.trial.settle + walk_time and len(timing.total) < ticks:
+        if not requested and sim.time >= tasks.trial.settle:
+            ctrl.walk(steps)
+            requested = True
+        state = sim.read_state()
+        t0 = time.perf_counter()
+        cmd = ctrl.step(state)
+        dt = time.perf_counter() - t0
+        sim.apply(cmd)
+        sim.step()
+        info = ctrl.last_info
+        if ctrl.gait is None or len(ctrl.planned_stance) != 1 or info is None or info.stage_times is None:
+            continue
+        timing.total.append(dt)
+        for name in STAGES:
+            timing.add_part(name, info.stage_times.get(name, 0.0))
+    timing.failures = ctrl.stats.qp_failures
+    timing.extra = {"fallen": bool(sim.fallen(tasks.trial)), "steps_taken": ctrl.steps_taken}
     return timing
 
 
@@ -294,6 +329,15 @@ def report(robot: RobotSpec, ticks: int, warmup: int, mode: str, ours: Timing,
     return out
 
 
+def walking_report(timing: Timing) -> dict[str, Any]:
+    """Median per stage in walking single support, and their sum beside the median whole tick."""
+    stages = {name: median_us(timing.parts[name]) for name in STAGES if timing.parts.get(name)}
+    return {"ticks": len(timing.total), "step_median_us": median_us(timing.total) if timing.total else None,
+            "step_p99_us": percentile_us(timing.total, 99) if timing.total else None,
+            "stage_median_us": stages, "stage_median_sum_us": float(sum(stages.values())),
+            "qp_failures": timing.failures, **timing.extra}
+
+
 def print_human(out: dict[str, Any]) -> None:
     print(f"robot {out['robot']}: {out['ticks']} timed ticks after {out['warmup_ticks']} warm-up, "
           f"control period {out['control_period_s'] * 1e3:.1f} ms")
@@ -311,6 +355,14 @@ def print_human(out: dict[str, Any]) -> None:
           f"max joint drift {out['placo_max_joint_drift_rad']:.2e} rad, "
           f"support force error {100 * out['placo_max_support_force_error']:.2f} %")
     print(f"  ratio ours / placo (medians): {out['ratio']:.2f}")
+    walk = out.get("walking_single_support")
+    if walk and walk["ticks"]:
+        print(f"  ours, walking single support ({walk['ticks']} ticks): median {walk['step_median_us']:.1f} us, "
+              f"p99 {walk['step_p99_us']:.1f} us; QP failures {walk['qp_failures']}, fallen {walk['fallen']}")
+        width = max(len(n) for n in walk["stage_median_us"])
+        for name, us in walk["stage_median_us"].items():
+            print(f"        {name:<{width}} {us:8.1f} us")
+        print(f"        {'sum':<{width}} {walk['stage_median_sum_us']:8.1f} us (sum of medians)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -321,6 +373,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--warmup", type=int, default=DEFAULT_WARMUP, help="untimed ticks before timing")
     parser.add_argument("--placo-mode", choices=PLACO_MODES, default="integrate",
                         help="integrate PlaCo's own state (default) or reset it to standing every tick")
+    parser.add_argument("--walk-steps", type=int, default=4,
+                        help="steps walked for the per-stage breakdown in single support (0: skip it)")
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     args = parser.parse_args(argv)
     if args.ticks < 1 or args.warmup < 0:
@@ -333,6 +387,9 @@ def main(argv: list[str] | None = None) -> int:
     with stdout_to_stderr():
         peer = measure_placo(setup, args.ticks, args.warmup, args.placo_mode)
     out = report(robot, args.ticks, args.warmup, args.placo_mode, ours, peer)
+    if args.walk_steps > 0:
+        out["walking_single_support"] = walking_report(measure_walking_stages(robot, tasks, args.ticks,
+                                                                              args.walk_steps))
     if args.json:
         print(json.dumps(out))
     else:

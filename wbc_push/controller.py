@@ -28,6 +28,11 @@ from wbc_push.wbc.qp import WbcSolution, WholeBodyQP
 log = logging.getLogger("wbc_push.controller")
 
 VARIANTS = ("full", "no-regulator", "no-stepping", "pd")
+# The parts of one tick, timed: the model terms (kinematics, Jacobians, mass matrix, bias forces; computed
+# once, for the estimator and the QP), the rest of the estimator chain, the walking pattern, CMP and push
+# test, the regulator, capture stepping, building the QP, solving it, and the rest (check, torques, command).
+STAGES = ("model_terms", "estimator", "gait", "push_monitor", "regulator", "stepping", "qp_build", "qp_solve",
+          "qp_finish")
 
 
 @dataclass
@@ -54,6 +59,7 @@ class TickInfo:
     push: PushState | None = None
     regulator: RegulatorOutput | None = None
     zmp_reference: np.ndarray | None = None   # the walking pattern's ZMP, else the COG target's ground point
+    stage_times: dict[str, float] | None = None   # seconds per stage of this tick (see `STAGES`)
 
 
 def rotation_roll_pitch(roll: float, pitch: float) -> np.ndarray:
@@ -245,17 +251,26 @@ class PushRecoveryController:
         except ValueError as exc:
             self.stats.invalid_inputs += 1
             return self._safe(state, f"invalid sensor data: {exc}")
+        terms_time = self.estimator.terms_time_s
+        stages = {"model_terms": terms_time, "estimator": time.perf_counter() - start - terms_time}
         terms = est.terms
         self.qp.com.set_measurement(est.com, est.com_velocity)
         if not self._targets_set:
             self._set_targets(est, terms.orientations[self.robot.base_link].rotation)
+        mark = time.perf_counter()
         self._zmp_rate_reference = self._follow_gait(est)
-        cmp, moment, push, regulated = self._sense_push(est)
+        stages["gait"] = time.perf_counter() - mark
+        cmp, moment, push, regulated = self._sense_push(est, stages)
+        mark = time.perf_counter()
         if self.stepping_enabled:
             self._capture_stepping(est, push)
+        stages["stepping"] = time.perf_counter() - mark
         # The QP keeps the planned contacts (both feet while standing); the estimator's detected contacts
         # only decide which feet anchor the kinematics.
+        mark = time.perf_counter()
         solution = self.qp.solve(terms, self.planned_stance)
+        stages["qp_build"], stages["qp_solve"] = solution.build_time_s, solution.solve_time_s
+        stages["qp_finish"] = time.perf_counter() - mark - solution.build_time_s - solution.solve_time_s
         self.stats.last_status = solution.status
         if not solution.ok:
             self.stats.qp_failures += 1
@@ -268,11 +283,22 @@ class PushRecoveryController:
             self._last_tau = command.tau
         zmp_reference = self._pattern_zmp if self._pattern_zmp is not None else self.qp.com.target[:2].copy()
         self.last_info = TickInfo(est, solution, est.com, est.com_velocity, time.perf_counter() - start,
-                                  cmp, moment, push, regulated, zmp_reference)
+                                  cmp, moment, push, regulated, zmp_reference, stages)
         return command
 
-    def _sense_push(self, est: EstimatedState) -> tuple[np.ndarray, np.ndarray, PushState, RegulatorOutput | None]:
-        """CMP (5), T_COG (6), the push test (8), and the regulator (7) feeding the QP's targets."""
+    def _sense_push(self, est: EstimatedState, stages: dict[str, float]
+                    ) -> tuple[np.ndarray, np.ndarray, PushState, RegulatorOutput | None]:
+        """CMP (5), T_COG (6), the push test (8), and the regulator (7) feeding the QP's targets; their
+        times go into `stages`."""
+        mark = time.perf_counter()
+        result = self._cmp_and_push(est)
+        stages["push_monitor"] = time.perf_counter() - mark
+        mark = time.perf_counter()
+        regulated = self._regulate(est, result[1], result[2])
+        stages["regulator"] = time.perf_counter() - mark
+        return (*result, regulated)
+
+    def _cmp_and_push(self, est: EstimatedState) -> tuple[np.ndarray, np.ndarray, PushState]:
         com, zmp = est.com, est.zmp
         # The horizontal force on the COG is taken from its measured acceleration (m ẍ), so that it holds what
         # a push adds to the ground reaction; the vertical one is the measured ground reaction.
@@ -289,8 +315,11 @@ class PushRecoveryController:
         else:
             self.push_monitor.set_thresholds(pm.threshold, pm.release_threshold)
         push = self.push_monitor.update(est.t, cmp, zmp) if est.settled else self.push_monitor.idle()
+        return cmp, moment, push
+
+    def _regulate(self, est: EstimatedState, moment: np.ndarray, push: PushState) -> RegulatorOutput | None:
         if self.regulator is None:
-            return cmp, moment, push, None
+            return None
         # As in the paper, the regulator is enabled when a push is detected. After the push state clears it
         # stays on for `hold_s`, then hands back over `release_s`: its task weight ramps to zero, so that
         # the QP's answer does not jump when the task leaves.
@@ -311,7 +340,7 @@ class PushRecoveryController:
             # walking, θ integrates the gait's own momentum and drifts to its limit within a step)
             self.qp.angular_momentum.weight = 0.0
             self.qp.torso.set_target(self._heading)
-            return cmp, moment, push, None
+            return None
         share = 1.0
         if self._released_at is not None and est.t - self._released_at > rc.hold:
             share = max(0.0, 1.0 - (est.t - self._released_at - rc.hold) / max(rc.release, 1e-9))
@@ -327,7 +356,7 @@ class PushRecoveryController:
         self.qp.angular_momentum.set_target(momentum, out.momentum_rate)
         roll, pitch = share * out.angle
         self.qp.torso.set_target(self._heading @ rotation_roll_pitch(roll, pitch))
-        return cmp, moment, push, out
+        return out
 
 
     def _support_halfplanes(self, est: EstimatedState) -> tuple[np.ndarray, np.ndarray]:

@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -276,6 +277,7 @@ class StateEstimator:
         self.reset()
 
     def reset(self) -> None:
+        self.terms_time_s = 0.0
         self.anchors: np.ndarray | None = None  # world sole positions, one row per foot
         self.stance = self.feet
         self.contacts.reset()
@@ -322,7 +324,9 @@ class StateEstimator:
             rows = [i for i, f in enumerate(self.feet) if f in self.stance]
             q[:3] = (self.anchors[rows] - relative[rows]).mean(axis=0)
             v[:3] = R.T @ -velocity[rows].mean(axis=0)
+        mark = time.perf_counter()
         terms = self.terms_computer.compute(q, v)
+        self.terms_time_s = time.perf_counter() - mark   # the model terms, shared with the QP (benchmarks)
 
         rotations = np.array([terms.contacts[f].rotation for f in self._sole_frames])
         positions = np.array([terms.contacts[f].translation for f in self._sole_frames])
