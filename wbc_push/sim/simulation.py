@@ -42,6 +42,8 @@ class Simulation:
         self._push_body = {}
         self._command: JointCommand | None = None
         self._foot_body_set = set(self.index.foot_bodies)
+        self._is_foot_body = np.zeros(self.model.nbody, dtype=bool)
+        self._is_foot_body[list(self.index.foot_bodies)] = True
         self.reset()
 
     # --- set-up --------------------------------------------------------------------------------
@@ -150,39 +152,43 @@ class Simulation:
         pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
         return float(roll), float(pitch)
 
+    def _floor_contact_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """Indices of the floor contacts and, for each, the robot geom touching the floor."""
+        d = self.data
+        if d.ncon == 0:
+            return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+        geoms = d.contact.geom
+        floor = self.index.floor_geom
+        rows = np.flatnonzero((geoms[:, 0] == floor) | (geoms[:, 1] == floor))
+        other = np.where(geoms[rows, 0] == floor, geoms[rows, 1], geoms[rows, 0])
+        return rows, other
+
+    def non_foot_on_floor(self) -> bool:
+        """Whether any robot body but the feet touches the floor."""
+        _, robot_geoms = self._floor_contact_rows()
+        return not bool(self._is_foot_body[self.model.geom_bodyid[robot_geoms]].all())
+
     def floor_contacts(self) -> tuple[np.ndarray, np.ndarray, bool]:
         """Contact points and world forces between floor and robot; and whether a non-foot body touches."""
         m, d = self.model, self.data
-        points, forces = [], []
-        other = False
+        rows, robot_geoms = self._floor_contact_rows()
+        other = not bool(self._is_foot_body[m.geom_bodyid[robot_geoms]].all())
+        points, forces = np.zeros((rows.size, 3)), np.zeros((rows.size, 3))
         wrench = np.zeros(6)
-        for i in range(d.ncon):
-            c = d.contact[i]
-            if self.index.floor_geom not in (c.geom1, c.geom2):
-                continue
-            robot_geom = c.geom2 if c.geom1 == self.index.floor_geom else c.geom1
-            if m.geom_bodyid[robot_geom] not in self._foot_body_set:
-                other = True
-            mujoco.mj_contactForce(m, d, i, wrench)
-            frame = c.frame.reshape(3, 3)
-            force = frame.T @ wrench[:3]
-            if c.geom1 != self.index.floor_geom:
-                force = -force
-            points.append(c.pos.copy())
-            forces.append(force)
-        return np.array(points).reshape(-1, 3), np.array(forces).reshape(-1, 3), other
+        floor = self.index.floor_geom
+        frames, positions, geoms = d.contact.frame, d.contact.pos, d.contact.geom
+        for k, i in enumerate(rows):
+            mujoco.mj_contactForce(m, d, int(i), wrench)
+            force = frames[i].reshape(3, 3).T @ wrench[:3]
+            points[k] = positions[i]
+            forces[k] = -force if geoms[i, 0] != floor else force
+        return points, forces, other
 
     def feet_on_floor(self) -> set[int]:
         """Foot bodies in contact with the floor."""
-        m, d = self.model, self.data
-        touching = set()
-        for i in range(d.ncon):
-            c = d.contact[i]
-            if self.index.floor_geom in (c.geom1, c.geom2):
-                body = int(m.geom_bodyid[c.geom2 if c.geom1 == self.index.floor_geom else c.geom1])
-                if body in self._foot_body_set:
-                    touching.add(body)
-        return touching
+        _, robot_geoms = self._floor_contact_rows()
+        bodies = self.model.geom_bodyid[robot_geoms]
+        return {int(b) for b in bodies if int(b) in self._foot_body_set}
 
     def true_zmp(self) -> np.ndarray:
         """Centre of pressure of all floor contacts (the ZMP on flat ground); NaN in flight."""
@@ -199,4 +205,4 @@ class Simulation:
         roll, pitch = self.pelvis_roll_pitch()
         if abs(roll) > trial.fall_max_roll or abs(pitch) > trial.fall_max_pitch:
             return True
-        return self.floor_contacts()[2]
+        return self.non_foot_on_floor()
