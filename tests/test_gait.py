@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from wbc_push.gait import GaitParameters, plan_footsteps, swing_trajectory, walking_pattern
+from wbc_push.gait import GaitParameters, GaitPlayer, plan_footsteps, swing_trajectory, walking_pattern
 from wbc_push.sim.trial import TrialSpec, run_trial
 
 PARAMS = GaitParameters(step_length=0.15, step_width=0.237, single_support=0.5, double_support=0.15,
@@ -51,6 +51,44 @@ def test_zmp_stays_under_the_stance_foot_in_single_support():
         k0, k1 = p.index(phase.start), p.index(phase.start + phase.duration)
         assert np.all(np.abs(p.zmp[k0:k1] - feet[stance]) <= HALF_FOOT + 1e-9)
         feet[phase.swing] = phase.swing_to[:2]
+
+
+def test_a_shifted_walk_blends_in_without_jumps_and_moves_every_later_footstep():
+    _, p = _pattern(4)
+    offsets = {"left": np.zeros(2), "right": np.zeros(2)}
+    player, plain = GaitPlayer(p, 0.0, offsets, 0.05), GaitPlayer(p, 0.0, offsets, 0.05)
+    swings = [i for i, ph in enumerate(p.phases) if ph.swing is not None]
+    first = p.phases[swings[1]]
+    t_push = first.start + 0.1
+    delta = np.array([0.04, 0.0])
+    shift = player.shift_rest(t_push, delta, min_time_left=0.2)
+    assert shift is not None and shift.phase_index == swings[1] and shift.t1 == pytest.approx(first.start
+                                                                                               + first.duration)
+    times = np.arange(0.0, p.duration, p.period)
+    refs = [player.reference(t) for t in times]
+    com = np.array([r.com for r in refs])
+    vel = np.array([r.com_velocity for r in refs])
+    before = times < t_push
+    assert np.allclose(com[before], [plain.reference(t).com for t in times[before]])
+    # no jump: per-tick changes stay as small as the plain pattern's, and the velocity is the derivative
+    assert np.max(np.abs(np.diff(com, axis=0))) < 0.01
+    assert np.max(np.abs(np.gradient(com, p.period, axis=0) - vel)[5:-5]) < 0.02
+    assert com[-1] == pytest.approx(p.com[p.index(times[-1])] + delta, abs=1e-9)
+    # the extended swing lands delta further; every later swing starts and ends delta further
+    land = first.start + first.duration - 1e-6
+    assert player.reference(land).swing_position[:2] == pytest.approx(first.swing_to[:2] + delta, abs=1e-4)
+    for i in swings[2:]:
+        ph = p.phases[i]
+        mid = ph.start + 0.5 * ph.duration
+        shifted, nominal = player.reference(mid).swing_position, plain.reference(mid).swing_position
+        # lifted from where a moved step put it: the whole swing moves; else only its end does
+        expected = nominal[:2] + (delta if i >= swings[1] + 2 else 0.5 * delta)
+        assert shifted[:2] == pytest.approx(expected, abs=1e-9)
+        end = ph.start + ph.duration - 1e-6
+        assert player.reference(end).swing_position[:2] == pytest.approx(ph.swing_to[:2] + delta, abs=1e-4)
+    # a second call only changes the size; `shifted=False` gives the plan as made
+    assert player.shift_rest(t_push + 0.05, 2 * delta, 0.2).t0 == shift.t0
+    assert player.reference(p.duration - 0.01, shifted=False).com == pytest.approx(p.com[-1], abs=1e-3)
 
 
 def test_swing_trajectory_lifts_off_and_lands_at_rest():

@@ -112,3 +112,4 @@ def test_a_short_run_writes_the_report(tmp_path: Path) -> None:
     saved = json.loads((tmp_path / "summary.json").read_text())
     assert len(saved["rows"]) == 6
     assert all(r["qp_failures"] == 0 for r in saved["rows"] if r["recovered"])
+    assert saved["checks"]["paper_size_all_recovered"] and saved["checks"]["back_push_extends_step"]

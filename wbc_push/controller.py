@@ -150,6 +150,9 @@ class PushRecoveryController:
         self._zmp_rate_reference: np.ndarray | None = None
         self._pattern_zmp: np.ndarray | None = None
         self._regulating_since: float | None = None
+        self._extension_since: float | None = None
+        self._extension_recorded = False
+        self.walk_extensions: list[float] = []
         self._released_at: float | None = None
         self.qp.angular_momentum.weight = 0.0
         self.steps_taken = 0
@@ -183,6 +186,7 @@ class PushRecoveryController:
                                   g.initial_double_support, g.final_double_support, g.initial_hold,
                                   start_com=est.com[:2])
         self.gait = GaitPlayer(pattern, est.t, offsets, g.swing_height)
+        self._extension_since, self._extension_recorded = None, False
         self._walk_steps_total = self._walk_request
         self._steps_before_walk = self.steps_taken
         self._walk_request = None
@@ -428,6 +432,8 @@ class PushRecoveryController:
             if self.capture is not None:
                 self.capture_steps.append(self.capture)
                 self._rest_since = None
+        if self.capture is None and self.gait is not None and sc is not None:
+            self._extend_walk(est, push, sc)
         step = self.capture
         if step is not None and est.t - step.start_time < self.tasks.stepping.retarget_until * step.duration:
             step = self.capture = sc.retarget(step, est.t, est.com, est.com_velocity, soles[step.stance])
@@ -466,6 +472,30 @@ class PushRecoveryController:
             elif est.t - self._rest_since >= self.tasks.stepping.rest_time:
                 self.walk(self._resume_steps)
                 self._resume_steps = 0
+
+
+    def _extend_walk(self, est: EstimatedState, push: PushState, sc: StepController) -> None:
+        """Paper §II.C's extended step, for a push the stance foot takes: for `extension_window` after the
+        detection, the rest of the walk (the next footstep on, the COG and ZMP references) is moved along
+        the heading by the capture point's deviation from the plan's, ξ − ξ_plan, within the step length.
+        One extension per walk pattern (a walk that resumes gets a new one)."""
+        st = self.tasks.stepping
+        if self._extension_since is None:
+            if not push.pushed or self.gait.shift is not None:
+                return
+            self._extension_since = est.t
+        if est.t - self._extension_since > st.extension_window:
+            if self.gait.shift is not None and not self._extension_recorded:
+                self.walk_extensions.append(float(self._heading[:2, 0] @ self.gait.shift.delta))
+                self._extension_recorded = True
+            return
+        plan = self.gait.reference(est.t, shifted=False)
+        xi = sc.capture_point(est.com, est.com_velocity)
+        forward = self._heading[:2, 0]
+        along = float(forward @ (xi[:2] - (plan.com + plan.com_velocity / self.omega)))
+        limit = self.robot.max_step_length - self.tasks.gait.step_length
+        self.gait.shift_rest(est.t, forward * float(np.clip(along, -limit, limit)),
+                             st.extension_window + st.min_swing_time)
 
 
 def make_controller(variant: str, robot: RobotSpec, tasks: TaskConfig,

@@ -208,6 +208,17 @@ class GaitReference:
     finished: bool
 
 
+@dataclass(frozen=True)
+class WalkShift:
+    """The rest of a walk moved by `delta` (x, y) from the swing `phase_index` on, blended in from `t0` to
+    `t1` (that swing's landing, pattern time)."""
+
+    phase_index: int
+    t0: float
+    t1: float
+    delta: np.ndarray
+
+
 class GaitPlayer:
     """Plays a `WalkingPattern` from time `t0`; `sole_offsets` maps each foot's sole centre to its sole frame."""
 
@@ -215,8 +226,36 @@ class GaitPlayer:
                  swing_height: float) -> None:
         self.pattern, self.t0, self.sole_offsets = pattern, t0, sole_offsets
         self.swing_height = swing_height
+        self.shift: WalkShift | None = None
 
-    def reference(self, t: float) -> GaitReference:
+    def shift_rest(self, t: float, delta: np.ndarray, min_time_left: float) -> WalkShift | None:
+        """Move the rest of the walk by `delta`: the first swing that lands at least `min_time_left` after
+        `t` lands `delta` further, every later footstep with it, and the COG and ZMP references follow,
+        blended in over [t, that landing] by a quintic (no jump in position, velocity or acceleration).
+        A second call while a shift is set only changes its `delta`. None when no swing is left."""
+        if self.shift is not None:
+            self.shift = WalkShift(self.shift.phase_index, self.shift.t0, self.shift.t1, np.asarray(delta, float))
+            return self.shift
+        tr = t - self.t0
+        for i, phase in enumerate(self.pattern.phases):
+            end = phase.start + phase.duration
+            if phase.swing is not None and end >= tr + min_time_left:
+                self.shift = WalkShift(i, tr, end, np.asarray(delta, float))
+                return self.shift
+        return None
+
+    def _blend(self, tr: float) -> tuple[float, float, float]:
+        sh = self.shift
+        if sh is None:
+            return 0.0, 0.0, 0.0
+        span = sh.t1 - sh.t0
+        s, ds, dds = quintic_blend(min(max((tr - sh.t0) / span, 0.0), 1.0))
+        if tr >= sh.t1:
+            return 1.0, 0.0, 0.0
+        return s, ds / span, dds / span**2
+
+    def reference(self, t: float, shifted: bool = True) -> GaitReference:
+        """What the pattern asks for at `t`; with `shifted` False, ignoring `shift` (the plan as made)."""
         p = self.pattern
         tr = t - self.t0
         k = p.index(tr)
@@ -224,15 +263,27 @@ class GaitPlayer:
         finished = tr >= p.duration
         steps_done = sum(1 for ph in p.phases if ph.swing is not None and ph.start + ph.duration <= tr)
         swing = None if finished else phase.swing
+        r, dr, ddr = self._blend(tr) if shifted else (0.0, 0.0, 0.0)
+        delta = self.shift.delta if self.shift is not None and shifted else np.zeros(2)
         pos = vel = acc = None
         if swing is not None:
             offset = np.array([*self.sole_offsets[swing], 0.0])
-            pos, vel, acc = swing_trajectory(phase.swing_from - offset, phase.swing_to - offset,
-                                             self.swing_height, phase.duration, tr - phase.start)
+            start, end = phase.swing_from - offset, phase.swing_to - offset
+            if self.shift is not None and shifted:
+                index = next(i for i, ph in enumerate(p.phases) if ph is phase)
+                first = self.shift.phase_index
+                move = np.array([*delta, 0.0])
+                if index >= first + 2:     # lifted from where a moved step put it
+                    start = start + move
+                if index > first:
+                    end = end + move
+                elif index == first:
+                    end = end + r * move
+            pos, vel, acc = swing_trajectory(start, end, self.swing_height, phase.duration, tr - phase.start)
         stance = ("left", "right") if finished else phase.stance
-        return GaitReference(p.com[k], p.com_velocity[k], p.com_acceleration[k], p.zmp[k], p.zmp_rate[k], stance,
-                             swing,
-                             pos, vel, acc, steps_done, finished)
+        return GaitReference(p.com[k] + r * delta, p.com_velocity[k] + dr * delta,
+                             p.com_acceleration[k] + ddr * delta, p.zmp[k] + r * delta, p.zmp_rate[k] + dr * delta,
+                             stance, swing, pos, vel, acc, steps_done, finished)
 
 
 @dataclass(frozen=True)

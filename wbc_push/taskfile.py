@@ -137,6 +137,8 @@ class SteppingConfig:
     cooldown: float               # no new standing capture step this soon after a landing
     replan_tolerance: float       # walking: a push is left to the planned step if its capture lands this close
     min_swing_time: float         # walking: a capture step replacing a swing under way takes at least this
+    extension_window: float       # walking: a push the stance foot takes moves the next footstep by the capture
+                                  # point's deviation from the plan, measured for this long after detection
 
 
 @dataclass(frozen=True)
@@ -309,6 +311,7 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         cooldown=st.number("cooldown_s", low=0.0, high=5.0),
         replan_tolerance=st.number("replan_tolerance_m", low=0.0, high=1.0),
         min_swing_time=st.number("min_swing_time_s", low=0.05, high=5.0),
+        extension_window=st.number("extension_window_s", low=0.0, high=5.0),
     )
     if not stepping.min_width < stepping.max_width:
         raise ConfigError(path, "stepping.max_width_m", f"a number above min_width_m ({stepping.min_width})",

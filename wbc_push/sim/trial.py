@@ -225,6 +225,7 @@ def run_trial(spec: TrialSpec, robot: RobotSpec | None = None, tasks: TaskConfig
         steps = list(getattr(controller, "capture_steps", []))
         metrics["capture_steps"] = len(steps)
         extensions = [s.extension for s in steps if s.extension is not None]
+        extensions += list(getattr(controller, "walk_extensions", []))
         metrics["step_extension_m"] = extensions[0] if extensions else (0.0 if walking else None)
     if bound is not None:
         metrics.update(bound)
