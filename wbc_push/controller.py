@@ -457,7 +457,12 @@ class PushRecoveryController:
                     if task.active:
                         task.set_target(pos, vel, acc, self._heading)
             else:
-                self.qp.com.set_target(np.array([*centre, z]))
+                # Landed: the COG is to come to rest where the capture point is, on the segment between the
+                # two sole centres (pulling it back to the middle of a long step slides the front foot).
+                xi = sc.capture_point(est.com, est.com_velocity)
+                span = step.target_centre - stance_centre
+                share = float(np.clip((xi - stance_centre) @ span / max(float(span @ span), 1e-9), 0.0, 1.0))
+                self.qp.com.set_target(np.array([*(stance_centre + share * span), z]))
                 self.planned_stance = tuple(f.name for f in self.robot.feet)
                 for task in self.qp.swing.values():
                     task.active = False
