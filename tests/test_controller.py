@@ -108,3 +108,14 @@ def test_stands_30_seconds_without_drift(g1, tasks):
     result = run_trial(TrialSpec(duration=30.0), g1, tasks)
     assert not result.fell and result.qp_failures == 0
     assert result.max_pelvis_drift_m < 0.01
+
+
+def test_a_long_stance_lowers_the_cog_so_the_legs_keep_their_standing_length(g1, tasks):
+    ctrl = PushRecoveryController(g1, tasks)
+    ctrl._heading = np.eye(3)
+    ctrl._standing_height = 0.666
+    length = min(f.leg_length for f in g1.feet)
+    assert ctrl._stance_height(np.zeros(2), np.array([0.0, 0.237])) == pytest.approx(0.666)   # side by side
+    drop = length - np.sqrt(length**2 - 0.2**2)
+    assert ctrl._stance_height(np.zeros(2), np.array([0.4, -0.2])) == pytest.approx(0.666 - drop)
+    assert 0.02 < drop < 0.05

@@ -159,3 +159,29 @@ def test_kalman_switches_to_steady_state_without_changing_the_estimates():
         full_steady_never.append(np.max(np.abs(a - b)))
     assert steady.steady
     assert max(full_steady_never) < 1e-6
+
+
+def test_a_tilted_foot_does_not_anchor_the_base_while_the_other_is_flat(g1, tasks):
+    import copy
+    import dataclasses
+
+    from wbc_push.controller import PushRecoveryController
+    from wbc_push.sim.simulation import Simulation
+
+    sim = Simulation(g1, tasks.sim)
+    ctrl = PushRecoveryController(g1, tasks, sim.control_period)
+    while sim.time < 0.6:
+        sim.apply(ctrl.step(sim.read_state()))
+        sim.step()
+    state = sim.read_state()
+    roll = g1.joint_names.index("left_ankle_roll_joint")
+    tilted_q = state.q.copy()
+    tilted_q[roll] += 0.2                        # the left sole rolls 11° about its ankle
+    flat = copy.deepcopy(ctrl.estimator).update(state)
+    tilted = copy.deepcopy(ctrl.estimator).update(dataclasses.replace(state, q=tilted_q))
+    # the base stays where the flat right foot says, not halfway to the rolled left sole frame
+    assert np.linalg.norm(tilted.q[:3] - flat.q[:3]) < 5e-4
+    loose = copy.deepcopy(ctrl.estimator)
+    loose._flat_cosine = -1.0                    # every foot counts as flat: the rolled one pulls the base
+    moved = loose.update(dataclasses.replace(state, q=tilted_q))
+    assert np.linalg.norm(moved.q[:3] - flat.q[:3]) > 2e-3

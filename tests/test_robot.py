@@ -35,6 +35,18 @@ def test_standing_configuration_puts_soles_on_the_floor(g1):
     assert com[2] == pytest.approx(g1.nominal_cog_height, abs=5e-3)
 
 
+def test_leg_length_is_hip_to_ankle_in_the_standing_posture(g1):
+    model = g1.model
+    data = model.createData()
+    q = standing_configuration(g1)
+    pin.framesForwardKinematics(model, data, q)
+    for foot in g1.feet:
+        hip = data.oMi[model.getJointId(foot.hip_joint)].translation
+        ankle = data.oMf[model.getFrameId(foot.link)].translation
+        assert foot.leg_length == pytest.approx(np.linalg.norm(ankle - hip), abs=1e-9)
+        assert 0.5 < foot.leg_length < 0.7       # the G1's thigh + shank, knees bent
+
+
 def _broken_copy(tmp_path: Path, old: str, new: str) -> Path:
     text = G1_FILE.read_text()
     assert old in text
@@ -53,6 +65,7 @@ def _broken_copy(tmp_path: Path, old: str, new: str) -> Path:
     ("[[-0.05, -0.025], [0.12, -0.03], [0.12, 0.03], [-0.05, 0.025]]",
      "[[-0.05, 0.025], [0.12, 0.03], [0.12, -0.03], [-0.05, -0.025]]", "feet.left.sole_polygon"),
     ('urdf = "robots/g1_description/urdf/g1_29dof_rev_1_0.urdf"', 'urdf = "robots/none.urdf"', "model.urdf"),
+    ('hip_joint = "right_hip_pitch_joint"', 'hip_joint = "right_hip"', "feet.right.hip_joint"),
 ])
 def test_broken_robot_file_names_file_and_key(tmp_path, old, new, key):
     path = _broken_copy(tmp_path, old, new)

@@ -219,6 +219,7 @@ class PushRecoveryController:
             centroid = foot.sole_polygon.mean(axis=0)
             centres.append(est.sole_positions[foot.name] + np.array([centroid[0], centroid[1], 0.0]))
         support = np.mean(centres, axis=0)
+        self._standing_height = float(support[2] + self.robot.nominal_cog_height)
         self.qp.com.set_target(support + np.array([0.0, 0.0, self.robot.nominal_cog_height]))
         heading = yaw_rotation(terms_rotation)
         self._heading = heading
@@ -363,6 +364,15 @@ class PushRecoveryController:
         return out
 
 
+    def _stance_height(self, first: np.ndarray, second: np.ndarray) -> float:
+        """COG height target for a stance with sole centres `first`, `second`: the standing height, lowered
+        so that each leg keeps its standing hip-to-ankle length L when the feet are s apart along the
+        heading, drop = L − √(L² − (s/2)²) (a long capture step would otherwise need straight knees)."""
+        s = abs(float(self._heading[:2, 0] @ (second - first)))
+        length = min(f.leg_length for f in self.robot.feet)
+        half = min(0.5 * s, length)
+        return self._standing_height - (length - math.sqrt(length * length - half * half))
+
     def _support_halfplanes(self, est: EstimatedState) -> tuple[np.ndarray, np.ndarray]:
         """Half-planes of the planned stance soles' hull at their anchors, shrunk by the stepping margin;
         recomputed only when the anchors or the stance change."""
@@ -440,8 +450,8 @@ class PushRecoveryController:
             self.capture_steps[-1] = step
         if step is not None:
             tau = est.t - step.start_time
-            z = self.qp.com.target[2]
             stance_centre = soles[step.stance][:2] + sc.sole_offsets[step.stance]
+            z = self._stance_height(stance_centre, step.target_centre)
             centre = 0.5 * (stance_centre + step.target_centre)
             if tau < step.duration:
                 # In the air, keep the COG over the stance foot sideways (heading frame): it already falls

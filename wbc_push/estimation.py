@@ -258,6 +258,7 @@ class StateEstimator:
         self._base_in_imu = (qib.w, -qib.x, -qib.y, -qib.z)  # (w, x, y, z) of the inverse rotation
         self.feet = tuple(f.name for f in robot.feet)
         self._sole_ids = [self.model.getFrameId(f.sole_frame) for f in robot.feet]
+        self._flat_cosine = float(np.cos(config.anchor_max_tilt))
         self._sole_frames = tuple(f.sole_frame for f in robot.feet)
         frames = tuple(dict.fromkeys((*self._sole_frames, *contact_frames)))
         self.terms_computer = ModelTermsComputer(self.model, frames, orientation_frames)
@@ -307,17 +308,22 @@ class StateEstimator:
         v[3:6] = self.imu_in_base @ state.imu_gyro
         v[6:] = state.dq
         pin.forwardKinematics(model, data, q, v)
-        relative = np.array([pin.updateFramePlacement(model, data, fid).translation for fid in self._sole_ids])
+        placements = [pin.updateFramePlacement(model, data, fid) for fid in self._sole_ids]
+        relative = np.array([p.translation for p in placements])
         velocity = np.array([pin.getFrameVelocity(model, data, fid, LWA).linear for fid in self._sole_ids])
         if self.anchors is None:
             self.anchors = relative - [0.0, 0.0, relative[:, 2].mean()]
         if len(self.stance) == len(self.feet):
-            # Feet in contact weigh by their load (last tick's): an unloaded foot is the one that slips.
-            weights = self._load_share[:, None]
+            # Feet in contact weigh by their load (last tick's): an unloaded foot is the one that slips; a
+            # tilted foot rocks on an edge, its sole frame moves: it does not anchor while another is flat.
+            flat = np.array([p.rotation[2, 2] >= self._flat_cosine for p in placements])
+            share = self._load_share * flat if np.any(flat) else self._load_share
+            share = share / share.sum() if share.sum() > 1e-9 else np.full(len(self.feet), 1.0 / len(self.feet))
+            weights = share[:, None]
             q[:3] = ((self.anchors - relative) * weights).sum(axis=0)
             v[:3] = R.T @ -(velocity * weights).sum(axis=0)
             # and a foot carrying little follows where the loaded one says it is (it may have slid)
-            light = self._load_share < self.config.slip_load_share
+            light = share < self.config.slip_load_share
             if np.any(light):
                 self.anchors[light, :2] = (q[:3] + relative[light])[:, :2]
         else:

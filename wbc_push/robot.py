@@ -6,6 +6,7 @@ The URDF comes from an installed package (`example-robot-data` ships its files u
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -30,12 +31,15 @@ def package_share_dir(package: str) -> Path:
 
 @dataclass(frozen=True)
 class FootSpec:
-    """One foot: URDF link, sole frame offset in that link, and the sole polygon in the sole frame."""
+    """One foot: URDF link, sole frame offset in that link, the sole polygon in the sole frame, and the leg's
+    first (hip) joint with the hip-to-foot-link length in the standing posture (from the URDF)."""
 
     name: str
     link: str
     sole_offset: np.ndarray
     sole_polygon: np.ndarray  # (k, 2), counter-clockwise
+    hip_joint: str = ""
+    leg_length: float = 0.0
 
     @property
     def sole_frame(self) -> str:
@@ -145,7 +149,11 @@ def load_robot(name_or_path: str) -> RobotSpec:
         if poly.ndim != 2 or poly.shape[1] != 2 or poly.shape[0] < 3 or not _polygon_is_ccw_convex(poly):
             raise ConfigError(path, f"feet.{foot}.sole_polygon",
                               "a convex counter-clockwise list of at least 3 [x, y] points", poly.tolist())
-        feet.append(FootSpec(foot, link, fs.array("sole_offset", (3,)), poly))
+        hip = fs.string("hip_joint")
+        if not full.existJointName(hip):
+            raise ConfigError(path, f"feet.{foot}.hip_joint", "a joint of the URDF (the leg's first)", hip)
+        spec = FootSpec(foot, link, fs.array("sole_offset", (3,)), poly, hip)
+        feet.append(dataclasses.replace(spec, leg_length=_leg_length(full, q_standing, spec)))
 
     sensors = root.section("sensors")
     imu_link = sensors.string("imu_link")
@@ -177,6 +185,17 @@ def load_robot(name_or_path: str) -> RobotSpec:
         v_max=full.velocityLimit[6:].copy(),
         tau_max=full.effortLimit[6:].copy(),
     )
+
+
+def _leg_length(model: pin.Model, q_standing: np.ndarray, foot: FootSpec) -> float:
+    """Distance from the hip joint to the foot link's origin in the standing posture."""
+    data = model.createData()
+    q = pin.neutral(model)
+    q[7:] = q_standing
+    pin.framesForwardKinematics(model, data, q)
+    hip = data.oMi[model.getJointId(foot.hip_joint)].translation
+    ankle = data.oMf[model.getFrameId(foot.link)].translation
+    return float(np.linalg.norm(ankle - hip))
 
 
 def build_pinocchio_model(spec: RobotSpec) -> pin.Model:
