@@ -150,6 +150,7 @@ class PushRecoveryController:
         self._zmp_rate_reference: np.ndarray | None = None
         self._pattern_zmp: np.ndarray | None = None
         self._regulating_since: float | None = None
+        self._stepped_since_push = False
         self._extension_since: float | None = None
         self._extension_recorded = False
         self.walk_extensions: list[float] = []
@@ -332,17 +333,24 @@ class PushRecoveryController:
         if push.pushed:
             if self._regulating_since is None:
                 self.regulator.reset()
+                self._stepped_since_push = self.capture is not None
             self._regulating_since, self._released_at = est.t, None
         elif self._regulating_since is not None:
             self._released_at = self._released_at if self._released_at is not None else est.t
             if est.t - self._released_at > rc.hold + rc.release:
                 self._regulating_since = None
+                self._stepped_since_push = False
                 self.qp.angular_momentum.weight = 0.0
                 self.qp.torso.set_target(self._heading)
-        if self._regulating_since is None or self.capture is not None or self.gait is not None:
-            # (while a capture step is in the air or a walking pattern plays, the whole body must be free to
-            # move: its angular-momentum task breaks the swing, measured in tests and envelopes; while
-            # walking, θ integrates the gait's own momentum and drifts to its limit within a step)
+        if self.capture is not None:
+            self._stepped_since_push = True
+        stepping_soon = self.stepping_enabled and self._outside_since is not None
+        if self._regulating_since is None or self._stepped_since_push or self.gait is not None or stepping_soon:
+            # The regulator answers pushes the feet take in place. While a walking pattern plays θ integrates
+            # the gait's own momentum and drifts to its limit within a step; once the capture point leaves
+            # the support a step is coming and the COG task needs the whole body; and after a capture step
+            # its angular-momentum task fights the new stance (envelopes measured lower with it, walking and
+            # standing). It stays out until this push's regulation ends.
             self.qp.angular_momentum.weight = 0.0
             self.qp.torso.set_target(self._heading)
             return None
