@@ -119,3 +119,24 @@ def test_a_long_stance_lowers_the_cog_so_the_legs_keep_their_standing_length(g1,
     drop = length - np.sqrt(length**2 - 0.2**2)
     assert ctrl._stance_height(np.zeros(2), np.array([0.4, -0.2])) == pytest.approx(0.666 - drop)
     assert 0.02 < drop < 0.05
+
+
+def test_an_exception_inside_a_tick_gives_the_safe_command_and_is_counted(g1, tasks, monkeypatch):
+    sim = Simulation(g1, tasks.sim)
+    ctrl = PushRecoveryController(g1, tasks, sim.control_period)
+    for _ in range(5):
+        sim.apply(ctrl.step(sim.read_state()))
+        sim.step()
+
+    def broken(est):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(ctrl, "_follow_gait", broken)
+    state = sim.read_state()
+    command = ctrl.step(state)
+    assert command.safe_fallback and ctrl.stats.internal_errors == 1
+    assert np.all(command.q >= g1.q_min) and np.all(command.q <= g1.q_max)
+    monkeypatch.undo()
+    sim.apply(command)
+    sim.step()
+    assert not ctrl.step(sim.read_state()).safe_fallback      # the next tick runs normally

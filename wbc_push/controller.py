@@ -41,6 +41,7 @@ class ControllerStats:
     qp_failures: int = 0
     invalid_inputs: int = 0
     stale_inputs: int = 0
+    internal_errors: int = 0      # an exception inside the tick: answered with the safe command, logged
     last_status: str = ""
     failure_reasons: dict[str, int] = field(default_factory=dict)
 
@@ -194,8 +195,8 @@ class PushRecoveryController:
 
     def _follow_gait(self, est: EstimatedState) -> np.ndarray | None:
         """Set the COG, stance and swing-foot targets from the pattern; returns the planned ZMP rate."""
-        if self._walk_request is not None and est.settled:
-            self._start_walking(est)
+        if self._walk_request is not None and est.settled and len(est.stance) == len(self.robot.feet):
+            self._start_walking(est)    # (from both feet on the ground, where both soles are known)
         self._pattern_zmp = None
         if self.gait is None:
             return None
@@ -242,6 +243,18 @@ class PushRecoveryController:
         return clip_command(self.robot, q, np.zeros(n), self._last_tau, safe=True)
 
     def step(self, state: RobotState) -> JointCommand:
+        """One control tick: sensor readings in, a joint command within the limits out. Whatever goes wrong
+        inside (bad input, a failed QP, a bug) gives the safe command, counted in `stats`, and logged."""
+        try:
+            return self._tick(state)
+        except Exception as exc:  # the loop must go on: a robot left without a command falls
+            self.stats.internal_errors += 1
+            if self.stats.internal_errors in (1, 10, 100, 1000):
+                log.exception("internal error at t=%.3f (%d so far)", state.t, self.stats.internal_errors)
+            self.last_info = None
+            return self._safe(state, f"internal error: {type(exc).__name__}")
+
+    def _tick(self, state: RobotState) -> JointCommand:
         start = time.perf_counter()
         self.stats.ticks += 1
         if not state.is_finite():
