@@ -90,9 +90,16 @@ def test_reduced_demo_writes_report_and_figures(tmp_path, capsys):
         assert not metrics["fell"] and metrics["qp_failures"] == 0
         assert metrics["am_decay_s"] is not None and metrics["zmp_p2p_m"] is not None
         assert f"{metrics['am_decay_s']:.3f} s" in report            # both variants' metrics in the caption
+    walks = {w["side"]: w for w in summary["walking"]}
+    assert set(walks) == {"back", "front"} and "## Walking pushes" in report
+    for walk in walks.values():
+        assert walk["recovered"] and not walk["fell"] and walk["qp_failures"] == 0
+        assert walk["steps_taken"] >= 2 and Path(walk["figure"]).is_file() and Path(walk["figure"]).name in report
+    assert walks["back"]["step_extension_m"] > 0 > walks["front"]["step_extension_m"]
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) >= 3      # one progress line per push and one for the extra no-regulator trial
+    assert len(err) >= 5      # a progress line per push, the extra no-regulator trial and the two walks
     assert any("no-regulator" in line for line in err)
+    assert any("walking, pushed from the back" in line for line in err)
 
 
 def _gif_length_s(path: Path) -> float:
@@ -107,7 +114,7 @@ def _gif_length_s(path: Path) -> float:
 
 def test_demo_with_video_writes_a_gif(tmp_path):
     summary = run_demo(out_dir=tmp_path, directions=[90.0], duration=SHORT_TRIAL_S, video=True, progress=False,
-                       regulator_effect=False)
+                       regulator_effect=False, walking=False)
     assert summary["regulator_effect"] is None and not (tmp_path / "regulator_effect.png").exists()
     gif = Path(summary["video"])
     assert gif.is_file() and gif.name in (tmp_path / "report.md").read_text(encoding="utf-8")

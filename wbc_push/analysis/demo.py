@@ -31,7 +31,9 @@ from wbc_push.sim.trial import PushRequest, TrialResult, TrialSpec, run_trial, s
 from wbc_push.taskfile import TaskConfig, load_tasks, read_task_table
 
 DEMO_KEYS = ("dv_mps", "directions_deg", "push_duration_s", "push_body", "video_fps", "video_width",
-             "video_height", "camera_distance_m", "camera_elevation_deg", "camera_azimuth_offset_deg")
+             "video_height", "camera_distance_m", "camera_elevation_deg", "camera_azimuth_offset_deg",
+             "walk_steps", "walk_dv_mps", "walk_push_in_single_support")
+WALK_PUSHES = {"back": 0.0, "front": 180.0}     # pushed from behind: toward +x; from the front: toward −x
 
 ARROW_RGBA = np.array([0.9, 0.1, 0.1, 1.0], dtype=np.float32)   # the push, drawn while it acts
 ARROW_LENGTH_M = 0.35
@@ -59,6 +61,9 @@ class DemoSettings:
     camera_distance: float
     camera_elevation: float
     camera_azimuth_offset: float
+    walk_steps: int                  # the walking part: steps walked, pushed in the second one
+    walk_dv: float
+    walk_push_in_single_support: float
 
 
 def _positive(sec: Section, key: str) -> float:
@@ -105,6 +110,9 @@ def load_demo_settings(tasks: TaskConfig) -> DemoSettings:
         camera_distance=_positive(sec, "camera_distance_m"),
         camera_elevation=sec.number("camera_elevation_deg", low=-90.0, high=90.0),
         camera_azimuth_offset=sec.number("camera_azimuth_offset_deg"),
+        walk_steps=_positive_int(sec, "walk_steps"),
+        walk_dv=_positive(sec, "walk_dv_mps"),
+        walk_push_in_single_support=sec.number("walk_push_in_single_support", low=0.0, high=1.0),
     )
 
 
@@ -369,7 +377,7 @@ def _table(pushes: Sequence[dict[str, Any]]) -> list[str]:
     return lines
 
 
-def _report_text(summary: dict[str, Any]) -> str:
+def _report_text(summary: dict[str, Any], settings: DemoSettings | None = None) -> str:
     s = summary["settings"]
     lines = [
         f"# Push-recovery demo: {summary['robot']}",
@@ -397,6 +405,8 @@ def _report_text(summary: dict[str, Any]) -> str:
                   f"![push from {p['direction_deg']:g}°]({name})", ""]
     if summary.get("regulator_effect") is not None:
         lines += _regulator_section(summary["regulator_effect"])
+    if summary.get("walking") and settings is not None:
+        lines += _walking_section(summary["walking"], settings)
     return "\n".join(lines)
 
 
@@ -411,15 +421,67 @@ def _plot_all(outcomes: Sequence[PushOutcome], settings: DemoSettings, push_star
     return plot_overview([o.result.log for o in outcomes], labels, polygon, out_dir / "overview.png")
 
 
+def _run_walking(settings: DemoSettings, robot: str, tasks: str, task_config: TaskConfig, variant: str,
+                 out_dir: Path, progress: bool) -> list[dict[str, Any]]:
+    """The walking part: the robot walks and is pushed at mid-step from behind and from the front."""
+    from wbc_push.analysis.reproduce import plot_scenario, push_phase, push_window
+
+    phase = push_phase(task_config, settings.walk_push_in_single_support)
+    walks = []
+    for side, angle in WALK_PUSHES.items():
+        push = PushRequest(settings.push_body, angle, settings.walk_dv, settings.push_duration)
+        spec = TrialSpec(robot=robot, tasks=tasks, variant=variant, gait="walk", push=push,
+                         steps=settings.walk_steps, phase=phase)
+        started = time.perf_counter()
+        result = run_trial(spec, keep_log=True)
+        m = result.metrics
+        window = push_window(result.log)
+        figure = None
+        if window is not None:
+            title = f"walking, pushed from the {side} at mid-step: ΔV {settings.walk_dv:g} m/s"
+            figure = plot_scenario({variant: result.log}, title, window, out_dir / f"walk_{side}.png")
+        walk = {"side": side, "direction_deg": angle, "dv_mps": settings.walk_dv, "fell": result.fell,
+                "recovered": result.recovered, "steps_taken": m.get("steps_taken"),
+                "capture_steps": m.get("capture_steps"), "step_extension_m": m.get("step_extension_m"),
+                "distance_m": m.get("distance_m"), "qp_failures": result.qp_failures,
+                "figure": None if figure is None else str(figure), "wall_s": round(time.perf_counter() - started, 1)}
+        walks.append(walk)
+        if progress:
+            outcome = "FELL" if walk["fell"] else ("recovered" if walk["recovered"] else "stood, not at rest")
+            print(f"demo: walking, pushed from the {side}: {outcome}, {walk['steps_taken']} steps, "
+                  f"{walk['capture_steps']} capture step(s), {walk['distance_m']:.2f} m", file=sys.stderr, flush=True)
+    return walks
+
+
+def _walking_section(walks: Sequence[dict[str, Any]], settings: DemoSettings) -> list[str]:
+    lines = ["## Walking pushes", "",
+             f"The robot walks {settings.walk_steps} steps (the task file's gait) and is pushed at the pelvis "
+             f"{settings.walk_push_in_single_support * 100:.0f} % into the second step's single support, "
+             f"ΔV {settings.walk_dv:g} m/s for {settings.push_duration:g} s. Step extension: the first capture "
+             "step's, or the walk's own extended step, along the heading.", "",
+             "| pushed from | recovered | steps taken | capture steps | step extension [mm] | distance [m] "
+             "| QP failures |", "|---|---|---|---|---|---|---|"]
+    for w in walks:
+        ext = "—" if w["step_extension_m"] is None else f"{w['step_extension_m'] * 1e3:.0f}"
+        lines.append(f"| {w['side']} | {_yes_no(w['recovered'])} | {w['steps_taken']} | {w['capture_steps']} | "
+                     f"{ext} | {w['distance_m']:.2f} | {w['qp_failures']} |")
+    lines.append("")
+    for w in walks:
+        if w["figure"] is not None:
+            lines += [f"![walking, pushed from the {w['side']}]({Path(w['figure']).name})", ""]
+    return lines
+
+
 # --- entry point -------------------------------------------------------------------------------
 def run_demo(robot: str = "g1", tasks: str = "default", out_dir: Path = Path("out/demo"), video: bool = True,
              progress: bool = True, directions: Sequence[float] | None = None, duration: float | None = None,
-             variant: str = "full", regulator_effect: bool = True) -> dict[str, Any]:
+             variant: str = "full", regulator_effect: bool = True, walking: bool = True) -> dict[str, Any]:
     """Push the standing robot from each direction of the task file's `[demo]` table; write the report.
 
     `directions` overrides the table's directions and `duration` the trial length (both for quick runs).
     With `regulator_effect` the first push is also run with the variants "full" and "no-regulator" for the
-    regulator-effect figure. Returns a JSON-serialisable summary: `out_dir`, `report`, `pushes` (one dict
+    regulator-effect figure; with `walking`, the walking part runs too (pushes from behind and the front at
+    mid-step, `[demo] walk_*`). Returns a JSON-serialisable summary: `out_dir`, `report`, `pushes` (one dict
     per push), `overview`, `video` (the GIF's path or None), `regulator_effect` (None, or the figure's path
     and each variant's `am_decay_s`, `zmp_p2p_m`, `fell`, `recovered`, `qp_failures`), `settings`, `wall_s`.
     """
@@ -450,6 +512,7 @@ def run_demo(robot: str = "g1", tasks: str = "default", out_dir: Path = Path("ou
     if regulator_effect and outcomes:
         effect = _run_regulator_effect(outcomes[0], variant, settings, robot, tasks, robot_spec, task_config,
                                        duration, out_dir, progress)
+    walks = _run_walking(settings, robot, tasks, task_config, variant, out_dir, progress) if walking else []
     for summary_push, outcome in zip(pushes, outcomes, strict=True):
         summary_push["figure"] = str(outcome.figure)
     report_path = out_dir / "report.md"
@@ -468,9 +531,10 @@ def run_demo(robot: str = "g1", tasks: str = "default", out_dir: Path = Path("ou
         "overview": str(overview),
         "video": next((str(o.video) for o in outcomes if o.video is not None), None),
         "regulator_effect": effect,
+        "walking": walks,
     }
     summary["wall_s"] = round(time.perf_counter() - start, 2)
-    report_path.write_text(_report_text(summary), encoding="utf-8")
+    report_path.write_text(_report_text(summary, settings), encoding="utf-8")
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
     if progress:
         print(f"demo: {len(angles)} pushes in {summary['wall_s']:.1f} s, report {report_path}", file=sys.stderr,
