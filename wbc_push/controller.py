@@ -384,7 +384,6 @@ class PushRecoveryController:
         self.qp.torso.set_target(self._heading @ rotation_roll_pitch(roll, pitch))
         return out
 
-
     def _stance_height(self, first: np.ndarray, second: np.ndarray) -> float:
         """COG height target for a stance with sole centres `first`, `second`: the standing height, lowered
         so that each leg keeps its standing hip-to-ankle length L when the feet are s apart along the
@@ -509,7 +508,6 @@ class PushRecoveryController:
                 self.walk(self._resume_steps)
                 self._resume_steps = 0
 
-
     def _extend_walk(self, est: EstimatedState, push: PushState, sc: StepController) -> None:
         """Paper §II.C's extended step, for a push the stance foot takes: for `extension_window` after the
         detection, the rest of the walk (the next footstep on, the COG and ZMP references) is moved along
@@ -529,7 +527,7 @@ class PushRecoveryController:
         xi = sc.capture_point(est.com, est.com_velocity)
         forward = self._heading[:2, 0]
         along = float(forward @ (xi[:2] - (plan.com + plan.com_velocity / self.omega)))
-        limit = self.robot.max_step_length - self.tasks.gait.step_length
+        limit = max(self.robot.max_step_length - self.tasks.gait.step_length, 0.0)
         self.gait.shift_rest(est.t, forward * float(np.clip(along, -limit, limit)),
                              st.extension_window + st.min_swing_time)
 

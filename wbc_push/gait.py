@@ -248,7 +248,7 @@ class GaitPlayer:
         sh = self.shift
         if sh is None:
             return 0.0, 0.0, 0.0
-        span = sh.t1 - sh.t0
+        span = max(sh.t1 - sh.t0, 1e-9)
         s, ds, dds = quintic_blend(min(max((tr - sh.t0) / span, 0.0), 1.0))
         if tr >= sh.t1:
             return 1.0, 0.0, 0.0
