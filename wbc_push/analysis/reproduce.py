@@ -201,12 +201,15 @@ def scenario_row(scenario: Scenario, summary: dict[str, Any], log: Log, walk: Lo
                am_decay_vs_walk_s=am_decay_vs_walk(log, walk, start, end), zmp_p2p_m=summary.get("zmp_p2p_m"),
                zmp_error_p2p_m=zmp_error_peak_to_peak(log, end), step_extension_m=summary.get("step_extension_m"),
                push_start_s=start, push_end_s=end)
+    if summary["fell"]:   # what a falling robot's momentum and ZMP do says nothing about recovery
+        row.update(am_decay_s=None, am_decay_vs_walk_s=None, zmp_p2p_m=None, zmp_error_p2p_m=None)
     return row
 
 
 def checks(rows: Sequence[dict[str, Any]], scales: Sequence[float]) -> dict[str, bool]:
     """The issue's claims, measured: paper-size pushes recovered; the regulator shortens the push's angular
-    momentum in every scenario; the back push extends the step."""
+    momentum in every scenario (a fall has no decay time: the claim fails there); the back push extends the
+    step."""
     pushed = [r for r in rows if r["side"] is not None]
     paper_size = [r for r in pushed if r["scale"] == min(scales)]
     by_key = {(r["side"], r["scale"], r["variant"]): r for r in pushed}
