@@ -93,18 +93,24 @@ def stdout_to_stderr() -> Iterator[None]:
 
 # --- our controller ---------------------------------------------------------------------------------
 
+def timed_tick(sim: Simulation, ctrl: PushRecoveryController) -> float:
+    """One closed-loop control period; returns the seconds `ctrl.step` took (only it is timed)."""
+    state = sim.read_state()
+    t0 = time.perf_counter()
+    cmd = ctrl.step(state)
+    dt = time.perf_counter() - t0
+    sim.apply(cmd)
+    sim.step()
+    return dt
+
+
 def measure_controller(robot: RobotSpec, tasks: TaskConfig, ticks: int, warmup: int) -> Timing:
     """Closed loop with MuJoCo; time `PushRecoveryController.step` only."""
     sim = Simulation(robot, tasks.sim)
     ctrl = PushRecoveryController(robot, tasks, sim.control_period)
     timing = Timing()
     for i in range(warmup + ticks):
-        state = sim.read_state()
-        t0 = time.perf_counter()
-        cmd = ctrl.step(state)
-        dt = time.perf_counter() - t0
-        sim.apply(cmd)
-        sim.step()
+        dt = timed_tick(sim, ctrl)
         if i < warmup:
             continue
         timing.total.append(dt)
@@ -135,12 +141,7 @@ def measure_walking_stages(robot: RobotSpec, tasks: TaskConfig, ticks: int, step
         if not requested and sim.time >= tasks.trial.settle:
             ctrl.walk(steps)
             requested = True
-        state = sim.read_state()
-        t0 = time.perf_counter()
-        cmd = ctrl.step(state)
-        dt = time.perf_counter() - t0
-        sim.apply(cmd)
-        sim.step()
+        dt = timed_tick(sim, ctrl)
         info = ctrl.last_info
         if ctrl.gait is None or len(ctrl.planned_stance) != 1 or info is None or info.stage_times is None:
             continue

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -188,6 +189,21 @@ def read_task_table(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     if parent_path.resolve() in seen:
         raise ConfigError(path, "extends", "a chain of task files without a cycle", parent)
     return _merged(read_task_table(parent_path, (*seen, path.resolve())), data)
+
+
+def task_table(tasks: TaskConfig, name: str, keys: Sequence[str]) -> Section:
+    """The `[name]` table of the task file behind `tasks` (what it extends included), for tables that only
+    some commands read (`[demo]`, `[reproduce]`); a missing table or a key not in `keys` is an error
+    naming the file and the key."""
+    path = tasks.path
+    root = Section(path, read_task_table(path))
+    if not root.has(name):
+        raise ConfigError(path, name, f"a [{name}] table (see tasks/default.toml)")
+    sec = root.section(name)
+    unknown = sorted(set(sec.keys()) - set(keys))
+    if unknown:
+        raise ConfigError(path, f"{name}.{unknown[0]}", f"one of {list(keys)}")
+    return sec
 
 
 def load_tasks(name_or_path: str = "default") -> TaskConfig:

@@ -28,7 +28,7 @@ from wbc_push.config import ConfigError, Section
 from wbc_push.robot import RobotSpec, load_robot
 from wbc_push.sim.simulation import Simulation
 from wbc_push.sim.trial import PushRequest, TrialResult, TrialSpec, run_trial, support_polygon
-from wbc_push.taskfile import TaskConfig, load_tasks, read_task_table
+from wbc_push.taskfile import TaskConfig, load_tasks, task_table
 
 DEMO_KEYS = ("dv_mps", "directions_deg", "push_duration_s", "push_body", "video_fps", "video_width",
              "video_height", "camera_distance_m", "camera_elevation_deg", "camera_azimuth_offset_deg",
@@ -90,16 +90,9 @@ def _directions(sec: Section, key: str) -> tuple[float, ...]:
 
 def load_demo_settings(tasks: TaskConfig) -> DemoSettings:
     """Read and validate the `[demo]` table of the task file behind `tasks`."""
-    path = tasks.path
-    root = Section(path, read_task_table(path))
-    if not root.has("demo"):
-        raise ConfigError(path, "demo", "a [demo] table (see tasks/default.toml)")
-    sec = root.section("demo")
-    unknown = sorted(set(sec.keys()) - set(DEMO_KEYS))
-    if unknown:
-        raise ConfigError(path, f"demo.{unknown[0]}", f"one of {list(DEMO_KEYS)}")
+    sec = task_table(tasks, "demo", DEMO_KEYS)
     return DemoSettings(
-        path=path,
+        path=tasks.path,
         dv=_positive(sec, "dv_mps"),
         directions=_directions(sec, "directions_deg"),
         push_duration=_positive(sec, "push_duration_s"),

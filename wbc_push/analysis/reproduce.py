@@ -32,7 +32,7 @@ from wbc_push.analysis.plots import DPI, Log
 from wbc_push.config import ConfigError, Section
 from wbc_push.sim.metrics import angular_momentum_decay
 from wbc_push.sim.trial import PushRequest, TrialSpec, run_trial
-from wbc_push.taskfile import TaskConfig, load_tasks, read_task_table
+from wbc_push.taskfile import TaskConfig, load_tasks, task_table
 
 REPRODUCE_KEYS = ("paper_force_n", "paper_duration_s", "paper_mass_kg", "scales", "steps", "push_body",
                   "push_in_single_support", "paper")
@@ -97,13 +97,7 @@ def _number(sec: Section, key: str, low: float = 0.0) -> float:
 def load_reproduce_settings(tasks: TaskConfig) -> ReproduceSettings:
     """Read and validate the `[reproduce]` table of the task file behind `tasks` (or what it extends)."""
     path = tasks.path
-    root = Section(path, read_task_table(path))
-    if not root.has("reproduce"):
-        raise ConfigError(path, "reproduce", "a [reproduce] table (see tasks/default.toml)")
-    sec = root.section("reproduce")
-    unknown = sorted(set(sec.keys()) - set(REPRODUCE_KEYS))
-    if unknown:
-        raise ConfigError(path, f"reproduce.{unknown[0]}", f"one of {list(REPRODUCE_KEYS)}")
+    sec = task_table(tasks, "reproduce", REPRODUCE_KEYS)
     scales = sec.array("scales")
     if scales.ndim != 1 or scales.size == 0 or np.any(scales <= 0):
         raise ConfigError(path, "reproduce.scales", "a non-empty list of positive push scales", sec.raw("scales"))
