@@ -124,15 +124,21 @@ def test_contact_hysteresis():
         ContactDetector(("left",), on_force=10.0, off_force=20.0)
 
 
-def test_state_estimate_tracks_truth_in_closed_loop(g1, tasks):
+def _standing_closed_loop(g1, tasks, seconds: float = 0.6):
+    """The G1 standing under the full controller in MuJoCo for `seconds`: (simulation, controller)."""
     from wbc_push.controller import PushRecoveryController
     from wbc_push.sim.simulation import Simulation
 
     sim = Simulation(g1, tasks.sim)
     ctrl = PushRecoveryController(g1, tasks, sim.control_period)
-    while sim.time < 0.6:
+    while sim.time < seconds:
         sim.apply(ctrl.step(sim.read_state()))
         sim.step()
+    return sim, ctrl
+
+
+def test_state_estimate_tracks_truth_in_closed_loop(g1, tasks):
+    sim, ctrl = _standing_closed_loop(g1, tasks)
     est = ctrl.last_info.estimate
     assert est.q[:3] == pytest.approx(sim.pelvis_position(), abs=2e-3)
     R_true = pin.Quaternion(*sim.data.xquat[sim.index.base_body]).toRotationMatrix()
@@ -165,14 +171,7 @@ def test_a_tilted_foot_does_not_anchor_the_base_while_the_other_is_flat(g1, task
     import copy
     import dataclasses
 
-    from wbc_push.controller import PushRecoveryController
-    from wbc_push.sim.simulation import Simulation
-
-    sim = Simulation(g1, tasks.sim)
-    ctrl = PushRecoveryController(g1, tasks, sim.control_period)
-    while sim.time < 0.6:
-        sim.apply(ctrl.step(sim.read_state()))
-        sim.step()
+    sim, ctrl = _standing_closed_loop(g1, tasks)
     state = sim.read_state()
     roll = g1.joint_names.index("left_ankle_roll_joint")
     tilted_q = state.q.copy()
