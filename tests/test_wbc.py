@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from wbc_push.capturability import polygon_halfplanes
@@ -130,3 +131,35 @@ def test_joint_acceleration_bounds_stop_at_the_limit(g1, tasks):
     past = g1.q_max + 0.01
     lower, upper = qp.joint_acceleration_bounds(past, np.zeros(g1.n_joints))
     assert np.all(upper < 0.0)  # already past the limit: only braking back is allowed
+
+
+def test_model_terms_mass_matrix_is_the_full_symmetric_crba(g1):
+    """The terms take pinocchio's M as it comes (no symmetrisation): it must be the whole matrix."""
+    rng = np.random.default_rng(3)
+    q = pin.integrate(g1.model, standing_configuration(g1), rng.normal(0.0, 0.3, g1.model.nv))
+    v = rng.normal(0.0, 1.0, g1.model.nv)
+    terms = compute_model_terms(g1.model, None, q, v, ("left_sole",), ())
+    upper = pin.crba(g1.model, g1.model.createData(), q).copy()
+    reference = np.triu(upper) + np.triu(upper, 1).T
+    np.testing.assert_allclose(terms.mass_matrix, reference, atol=1e-10)
+
+
+def test_swing_foot_rows_give_the_world_frame_acceleration_of_the_sole(g1):
+    """With zero gains and zero target, A a − b is the sole's classical acceleration in the world frame
+    (linear, angular), as pinocchio computes it for any (q, v, a)."""
+    from wbc_push.wbc.tasks import SwingFootTask, cross3
+
+    rng = np.random.default_rng(5)
+    q = pin.integrate(g1.model, standing_configuration(g1), rng.normal(0.0, 0.3, g1.model.nv))
+    v, a = rng.normal(0.0, 1.0, g1.model.nv), rng.normal(0.0, 3.0, g1.model.nv)
+    terms = compute_model_terms(g1.model, None, q, v, ("left_sole",), ())
+    task = SwingFootTask("left_sole", 1.0, np.zeros(6), np.zeros(6))
+    task.set_target(np.zeros(3), np.zeros(3), np.zeros(3), np.eye(3))
+    A, b = task.rows(terms)
+    data = g1.model.createData()
+    pin.forwardKinematics(g1.model, data, q, v, a)
+    fid = g1.model.getFrameId("left_sole")
+    expected = pin.getFrameClassicalAcceleration(g1.model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+    np.testing.assert_allclose(A @ a - b, np.concatenate([expected.linear, expected.angular]), atol=1e-8)
+    np.testing.assert_allclose(cross3(np.array([1.0, 2.0, 3.0]), np.array([-2.0, 0.5, 4.0])),
+                               np.cross([1.0, 2.0, 3.0], [-2.0, 0.5, 4.0]))

@@ -12,12 +12,14 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 from filterpy.kalman import KalmanFilter
+from scipy.linalg import lapack
 
 from wbc_push.robot import RobotSpec
 from wbc_push.taskfile import EstimationConfig
@@ -66,14 +68,13 @@ def zmp_from_foot_wrenches(sole_positions: np.ndarray, sole_rotations: np.ndarra
     p_i + (−M_iy, M_ix) / F_iz and the ZMP is Σ_i CoP_i F_iz / Σ_i F_iz (eq. (4): x_L + x_LCOP, etc.).
     Returns (zmp_xy, total ground force in the world); the ZMP is NaN when Σ F_z < min_normal_force.
     """
-    forces = np.matmul(sole_rotations, wrenches[:, :3, None])[..., 0]
-    moments = np.matmul(sole_rotations, wrenches[:, 3:, None])[..., 0]
-    fz = forces[:, 2]
-    total = forces.sum(axis=0)
+    world = np.matmul(sole_rotations, wrenches.reshape(-1, 2, 3).transpose(0, 2, 1))  # (k, 3, [force, moment])
+    total = world[:, :, 0].sum(axis=0)
     if total[2] < min_normal_force:
         return np.full(2, np.nan), total
-    numerator = (sole_positions[:, :2] * fz[:, None]).sum(axis=0) + np.array([-moments[:, 1].sum(),
-                                                                               moments[:, 0].sum()])
+    moment = world[:, :, 1].sum(axis=0)
+    fz = world[:, 2, 0]
+    numerator = fz @ sole_positions[:, :2] + (-moment[1], moment[0])
     return numerator / total[2], total
 
 
@@ -107,7 +108,12 @@ class JointTorqueWrenchObserver:
         J = np.concatenate([jac[:, -n:] for jac in jacobians])
         JJt = J @ J.T
         JJt.flat[:: JJt.shape[0] + 1] += self.damping
-        raw = np.linalg.solve(JJt, J @ generalised).reshape(len(jacobians), 6)
+        rhs = J @ generalised
+        # LAPACK's Cholesky solve directly: numpy's solve wrapper costs several times the 12x12 solve itself
+        _, solution, info = lapack.dposv(JJt, rhs)
+        if info != 0:  # not positive definite (no damping and a singular leg): least squares instead
+            solution = np.linalg.lstsq(JJt, rhs, rcond=None)[0]
+        raw = solution.reshape(len(jacobians), 6)
         if self._wrenches is None:
             self._wrenches = raw
         else:
@@ -286,7 +292,7 @@ class StateEstimator:
         self.kalman.reset()
         self._acc_filtered: np.ndarray | None = None
         self._ticks = 0
-        self._load_share = np.full(len(self.feet), 1.0 / len(self.feet))
+        self._load_share = [1.0 / len(self.feet)] * len(self.feet)
 
     def _base_rotation(self, imu_quat: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float, float]]:
         w, x, y, z = quat_multiply(tuple(imu_quat.tolist()), self._base_in_imu)
@@ -316,15 +322,16 @@ class StateEstimator:
         if len(self.stance) == len(self.feet):
             # Feet in contact weigh by their load (last tick's): an unloaded foot is the one that slips; a
             # tilted foot rocks on an edge, its sole frame moves: it does not anchor while another is flat.
-            flat = np.array([p.rotation[2, 2] >= self._flat_cosine for p in placements])
-            share = self._load_share * flat if np.any(flat) else self._load_share
-            share = share / share.sum() if share.sum() > 1e-9 else np.full(len(self.feet), 1.0 / len(self.feet))
-            weights = share[:, None]
-            q[:3] = ((self.anchors - relative) * weights).sum(axis=0)
-            v[:3] = R.T @ -(velocity * weights).sum(axis=0)
+            flat = [p.rotation[2, 2] >= self._flat_cosine for p in placements]
+            share = [s * f for s, f in zip(self._load_share, flat, strict=True)] if any(flat) else self._load_share
+            total = sum(share)
+            share = [s / total for s in share] if total > 1e-9 else [1.0 / len(share)] * len(share)
+            weights = np.array(share)
+            q[:3] = weights @ (self.anchors - relative)
+            v[:3] = R.T @ -(weights @ velocity)
             # and a foot carrying little follows where the loaded one says it is (it may have slid)
-            light = share < self.config.slip_load_share
-            if np.any(light):
+            light = [s < self.config.slip_load_share for s in share]
+            if any(light):
                 self.anchors[light, :2] = (q[:3] + relative[light])[:, :2]
         else:
             rows = [i for i, f in enumerate(self.feet) if f in self.stance]
@@ -342,10 +349,11 @@ class StateEstimator:
         else:
             wrenches = self.observer.update(terms, state.tau,
                                             [terms.contacts[f].jacobian for f in self._sole_frames])
-        normal = {f: float((rotations[i] @ wrenches[i, :3])[2]) for i, f in enumerate(self.feet)}
-        loads = np.maximum(np.array([normal[f] for f in self.feet]), 0.0)
-        self._load_share = loads / loads.sum() if loads.sum() > 1e-6 else np.full(len(self.feet), 1 / len(self.feet))
-        stance = self.contacts.update(normal)
+        normal_forces = (rotations[:, 2, :] * wrenches[:, :3]).sum(axis=1).tolist()   # world f_z per foot
+        loads = [max(fz, 0.0) for fz in normal_forces]
+        total = sum(loads)
+        self._load_share = [load / total for load in loads] if total > 1e-6 else [1.0 / len(loads)] * len(loads)
+        stance = self.contacts.update(dict(zip(self.feet, normal_forces, strict=True)))
         if stance:
             for i, f in enumerate(self.feet):
                 if f in stance and f not in self.stance:
@@ -356,7 +364,7 @@ class StateEstimator:
                         self.anchors[i] = landed
             self.stance = stance
         zmp, grf = zmp_from_foot_wrenches(positions, rotations, wrenches)
-        if not np.all(np.isfinite(zmp)):
+        if not math.isfinite(zmp[0] + zmp[1]):
             zmp = terms.com[:2].copy()  # in flight the ZMP is undefined; the LIPM's is under the COG
         zmp_rate = np.zeros(2) if zmp_rate_reference is None else zmp_rate_reference
         com_acc = (R @ (self.imu_in_base @ state.imu_acc))[:2]  # horizontal: gravity drops out

@@ -44,12 +44,20 @@ class Simulation:
         self._foot_body_set = set(self.index.foot_bodies)
         self._is_foot_body = np.zeros(self.model.nbody, dtype=bool)
         self._is_foot_body[list(self.index.foot_bodies)] = True
+        adr, names = self.index.sensor_adr, robot.joint_names
+        self._q_adr = np.array([adr[f"{n}_pos"] for n in names])
+        self._dq_adr = np.array([adr[f"{n}_vel"] for n in names])
+        self._tau_adr = np.array([adr[f"{n}_tau"] for n in names])
         self.reset()
 
     # --- set-up --------------------------------------------------------------------------------
     def reset(self, q_joints: np.ndarray | None = None) -> None:
         """Standing posture, soles on the floor, at rest; commands hold that posture."""
         mujoco.mj_resetData(self.model, self.data)
+        self._steps = 0             # physics steps since reset: keys the per-step caches below
+        self._subtree_step = -1
+        self._contact_step = -1
+        self._contact_rows: tuple[np.ndarray, np.ndarray] = (np.zeros(0, dtype=int), np.zeros(0, dtype=int))
         q = standing_configuration(self.robot)
         if q_joints is not None:
             q[7:] = q_joints
@@ -74,9 +82,7 @@ class Simulation:
         """What the real robot reports: IMU, joint encoders and torques, ankle F/T when it has them."""
         s, adr = self.data.sensordata, self.index.sensor_adr
         names = self.robot.joint_names
-        q = np.array([s[adr[f"{n}_pos"]] for n in names])
-        dq = np.array([s[adr[f"{n}_vel"]] for n in names])
-        tau = np.array([s[adr[f"{n}_tau"]] for n in names])
+        q, dq, tau = s[self._q_adr], s[self._dq_adr], s[self._tau_adr]
         wrenches = None
         if self.has_ft:
             wrenches = np.zeros((2, 6))
@@ -119,19 +125,25 @@ class Simulation:
                     d.xfrc_applied[body, :3] += push.force
                     d.xfrc_applied[body, 3:] += np.cross(point - d.xipos[body], push.force)
             mujoco.mj_step(self.model, d)
+            self._steps += 1
         d.xfrc_applied[:] = 0.0
 
     # --- truth (evaluation only) ---------------------------------------------------------------
     def true_com(self) -> np.ndarray:
         return self.data.subtree_com[self.index.base_body].copy()
 
+    def _subtree_velocities(self) -> None:
+        if self._subtree_step != self._steps:
+            mujoco.mj_subtreeVel(self.model, self.data)
+            self._subtree_step = self._steps
+
     def true_com_velocity(self) -> np.ndarray:
-        mujoco.mj_subtreeVel(self.model, self.data)
+        self._subtree_velocities()
         return self.data.subtree_linvel[self.index.base_body].copy()
 
     def true_angular_momentum(self) -> np.ndarray:
         """Angular momentum of the whole robot about its COG (world frame)."""
-        mujoco.mj_subtreeVel(self.model, self.data)
+        self._subtree_velocities()
         return self.data.subtree_angmom[self.index.base_body].copy()
 
     def pelvis_position(self) -> np.ndarray:
@@ -154,13 +166,17 @@ class Simulation:
 
     def _floor_contact_rows(self) -> tuple[np.ndarray, np.ndarray]:
         """Indices of the floor contacts and, for each, the robot geom touching the floor."""
+        if self._contact_step == self._steps:
+            return self._contact_rows
         d = self.data
         if d.ncon == 0:
-            return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
-        geoms = d.contact.geom
-        floor = self.index.floor_geom
-        rows = np.flatnonzero((geoms[:, 0] == floor) | (geoms[:, 1] == floor))
-        other = np.where(geoms[rows, 0] == floor, geoms[rows, 1], geoms[rows, 0])
+            rows, other = np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+        else:
+            geoms = d.contact.geom
+            floor = self.index.floor_geom
+            rows = np.flatnonzero((geoms[:, 0] == floor) | (geoms[:, 1] == floor))
+            other = np.where(geoms[rows, 0] == floor, geoms[rows, 1], geoms[rows, 0])
+        self._contact_rows, self._contact_step = (rows, other), self._steps
         return rows, other
 
     def non_foot_on_floor(self) -> bool:

@@ -7,6 +7,7 @@ Collision: robot geoms touch the floor only (no self-collision), so any non-foot
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import mujoco
@@ -45,7 +46,32 @@ def _urdf_for_mujoco(robot: RobotSpec) -> str:
     return text[:end] + compiler + text[end:]
 
 
+_COMPILED: dict[tuple, tuple[mujoco.MjModel, WorldIndex]] = {}
+_COMPILED_MAX = 4
+
+
+def _world_key(robot: RobotSpec, sim: SimConfig, ankle_ft: bool) -> tuple:
+    """Everything `build_world` reads, as a hashable key."""
+    feet = tuple((f.name, f.link, tuple(f.sole_offset.tolist())) for f in robot.feet)
+    return (str(robot.urdf_path), robot.urdf_path.stat().st_mtime_ns, str(robot.package_dir), robot.name,
+            robot.base_link, robot.imu_link, robot.joint_names, tuple(robot.armature.tolist()),
+            tuple(robot.tau_max.tolist()), feet, sim.timestep, sim.floor_friction, bool(ankle_ft))
+
+
 def build_world(robot: RobotSpec, sim: SimConfig, ankle_ft: bool = False) -> tuple[mujoco.MjModel, WorldIndex]:
+    """The compiled world (see `compile_world`), from a per-process cache: compiling takes ~0.6 s, a copy
+    ~30 ms, and envelopes run thousands of trials. Every call returns its own copy of the model."""
+    key = _world_key(robot, sim, ankle_ft)
+    compiled = _COMPILED.get(key)
+    if compiled is None:
+        if len(_COMPILED) >= _COMPILED_MAX:
+            _COMPILED.pop(next(iter(_COMPILED)))
+        compiled = _COMPILED[key] = compile_world(robot, sim, ankle_ft)
+    model, index = compiled
+    return copy.deepcopy(model), index
+
+
+def compile_world(robot: RobotSpec, sim: SimConfig, ankle_ft: bool = False) -> tuple[mujoco.MjModel, WorldIndex]:
     """Compile the world: robot from its URDF on a free joint, floor, motors, sensors."""
     spec = mujoco.MjSpec.from_string(_urdf_for_mujoco(robot))
     spec.option.timestep = sim.timestep

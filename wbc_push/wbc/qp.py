@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -55,6 +56,7 @@ class _Layout:
     lower: np.ndarray
     upper: np.ndarray
     H0: np.ndarray
+    joint_diagonal: np.ndarray   # flat indices of H's actuated-joint diagonal entries
     A: np.ndarray
     jacobian: np.ndarray
     drift: np.ndarray
@@ -126,7 +128,7 @@ class WholeBodyQP:
         lower, upper = np.maximum(pos_lo, vel_lo), np.minimum(pos_hi, vel_hi)
         # Already past a limit, the two intervals do not meet: brake as hard as the velocity bound allows.
         crossed = lower > upper
-        if np.any(crossed):
+        if crossed.any():
             brake = np.where(pos_hi < vel_lo, vel_lo, vel_hi)
             lower[crossed] = upper[crossed] = brake[crossed]
         return lower, upper
@@ -151,8 +153,10 @@ class WholeBodyQP:
         H0 = np.diag(np.concatenate([np.full(nv, self.config.acceleration_weight),
                                      np.tile(self.config.wrench_weight, len(stance))]))
         n_eq = BASE_DOFS + WRENCH * len(stance)
-        layout = _Layout(nx, C, lower, upper, H0, np.zeros((n_eq, nx)), np.zeros((n_eq - BASE_DOFS, nv)),
-                         np.zeros(n_eq - BASE_DOFS), np.full(nx, -INFINITY), np.full(nx, INFINITY))
+        joint_diagonal = np.arange(BASE_DOFS, nv) * (nx + 1)
+        layout = _Layout(nx, C, lower, upper, H0, joint_diagonal, np.zeros((n_eq, nx)),
+                         np.zeros((n_eq - BASE_DOFS, nv)), np.zeros(n_eq - BASE_DOFS), np.full(nx, -INFINITY),
+                         np.full(nx, INFINITY))
         self._layouts[stance] = layout
         return layout
 
@@ -162,7 +166,9 @@ class WholeBodyQP:
         nx = layout.nx
         H = layout.H0.copy()
         g = np.zeros(nx)
-        self.posture.add_normal_equations(terms, H[:nv, :nv], g[:nv])
+        # the posture task, A = [0 I] on the joints: w on H's joint diagonal, −w b on g
+        H.flat[layout.joint_diagonal] += self.posture.weight
+        g[BASE_DOFS:nv] = -self.posture.weight * self.posture.joint_accelerations(terms)
 
         # All dense tasks at once: H += Aᵀ W A, g −= Aᵀ W b.
         A_tasks, b_tasks, w_tasks = self._task_rows, self._task_targets, self._task_weights
@@ -217,11 +223,11 @@ class WholeBodyQP:
         The torque rows come first in C, so one product checks torque limits, friction, CoP and f_z ≥ f_min.
         """
         Cx = problem.C @ x
-        if not np.isfinite(Cx.sum()):
+        if not math.isfinite(Cx.sum()):
             return "non-finite solution"
-        if np.any(Cx > problem.upper + tol * (1.0 + np.abs(problem.upper))) or \
-                np.any(Cx < problem.lower - tol * (1.0 + np.abs(problem.lower))):
-            rows = np.flatnonzero((Cx > problem.upper + tol) | (Cx < problem.lower - tol))
+        excess = np.maximum(Cx - problem.upper, problem.lower - Cx)   # > 0 where a row is broken
+        if (excess > tol * (1.0 + np.minimum(np.abs(problem.upper), np.abs(problem.lower)))).any():
+            rows = np.flatnonzero(excess > tol)
             kind = "torque limit" if rows.size and rows[0] < self.n_joints else "contact wrench cone"
             return f"{kind} violated"
         return None

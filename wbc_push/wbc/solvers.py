@@ -74,7 +74,8 @@ class ProxsuiteSolver:
         ok = status == _SOLVED
         if not ok:
             self.reset()  # never warm-start from a failed iterate
-        return QpResult(results.x.copy() if ok else None, ok, _STATUS_NAMES.get(status, str(status)), elapsed,
+        name = _STATUS_NAMES.get(status)
+        return QpResult(results.x.copy() if ok else None, ok, name if name is not None else str(status), elapsed,
                         results.info.iter)
 
 

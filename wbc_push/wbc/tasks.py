@@ -14,6 +14,13 @@ import pinocchio as pin
 from wbc_push.wbc.terms import ModelTerms
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b for 3-vectors (np.cross costs ~20x more on arrays this small)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 @cache
 def _joint_indices(nv: int, n: int) -> np.ndarray:
     return np.arange(nv - n, nv)
@@ -118,19 +125,23 @@ class PostureTask(_WeightedTask):
     def set_target(self, q_joints: np.ndarray) -> None:
         self.target = np.asarray(q_joints, float).copy()
 
+    def joint_accelerations(self, terms: ModelTerms) -> np.ndarray:
+        """b = Kp (q* − q) − Kd q̇: the desired accelerations of the actuated joints."""
+        n = self.target.size
+        return self.kp * (self.target - terms.q[-n:]) - self.kd * terms.v[-n:]
+
     def rows(self, terms: ModelTerms) -> tuple[np.ndarray, np.ndarray]:
         nv = terms.v.size
         n = self.target.size
         A = np.zeros((n, nv))
         A[:, nv - n:] = np.eye(n)
-        b = self.kp * (self.target - terms.q[-n:]) - self.kd * terms.v[-n:]
-        return A, b
+        return A, self.joint_accelerations(terms)
 
     def add_normal_equations(self, terms: ModelTerms, H: np.ndarray, g: np.ndarray) -> None:
         n = self.target.size
         joints = _joint_indices(H.shape[0], n)
         H[joints, joints] += self.weight
-        g[-n:] -= self.weight * (self.kp * (self.target - terms.q[-n:]) - self.kd * terms.v[-n:])
+        g[-n:] -= self.weight * self.joint_accelerations(terms)
 
 
 @dataclass
@@ -161,11 +172,13 @@ class SwingFootTask(_WeightedTask):
         R, J = c.rotation, c.jacobian
         local_velocity = J @ terms.v
         linear, angular = local_velocity[:3], local_velocity[3:]
-        A = np.vstack([R @ J[:3], R @ J[3:]])
-        drift = np.concatenate([R @ (c.drift[:3] + np.cross(angular, linear)), R @ c.drift[3:]])
-        velocity = np.concatenate([R @ linear, R @ angular])
-        linear_desired = (self.acceleration + self.kp[:3] * (self.position - c.translation)
-                          + self.kd[:3] * (self.velocity - velocity[:3]))
-        angular_desired = self.kp[3:] * pin.log3(self.rotation @ R.T) - self.kd[3:] * velocity[3:]
-        desired = np.concatenate([linear_desired, angular_desired])
-        return A, desired - drift
+        A = np.empty((6, J.shape[1]))
+        np.matmul(R, J[:3], out=A[:3])
+        np.matmul(R, J[3:], out=A[3:])
+        # columns, rotated to the world at once: linear drift, angular drift, linear and angular velocity
+        world = R @ np.array([c.drift[:3] + cross3(angular, linear), c.drift[3:], linear, angular]).T
+        b = np.empty(6)
+        b[:3] = (self.acceleration + self.kp[:3] * (self.position - c.translation)
+                 + self.kd[:3] * (self.velocity - world[:, 2]) - world[:, 0])
+        b[3:] = self.kp[3:] * pin.log3(self.rotation @ R.T) - self.kd[3:] * world[:, 3] - world[:, 1]
+        return A, b

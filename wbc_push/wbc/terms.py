@@ -63,15 +63,13 @@ class ModelTermsComputer:
         self.data = model.createData()
         self.contact_ids = {name: model.getFrameId(name) for name in contact_frames}
         self.orientation_ids = {name: model.getFrameId(name) for name in orientation_frames}
-        self._lower = np.tril_indices(model.nv, -1)
 
     def compute(self, q: np.ndarray, v: np.ndarray) -> ModelTerms:
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, v)
         pin.updateFramePlacements(model, data)
         pin.centerOfMass(model, data, pin.KinematicLevel.ACCELERATION, False)
-        mass_matrix = data.M.copy()
-        mass_matrix[self._lower] = mass_matrix.T[self._lower]  # Pinocchio fills the upper triangle only
+        mass_matrix = data.M.copy()   # full and symmetric from pinocchio's Python computeAllTerms (tested)
         contacts = {}
         for name, fid in self.contact_ids.items():
             placement = data.oMf[fid]
