@@ -64,7 +64,14 @@ def test_sensors_read_the_robot_weight_at_rest(g1, tasks):
     # And the floor carries all of it.
     _, forces, other = sim.floor_contacts()
     assert forces[:, 2].sum() == pytest.approx(g1.total_mass * GRAVITY, rel=0.01)
+    assert np.abs(forces[:, :2].sum(axis=0)).max() < 0.02 * g1.total_mass * GRAVITY   # no net horizontal force
     assert not other
+    # The sole centres lie on the floor, left at +y, right at −y, and the centre of pressure between them.
+    feet = sim.foot_positions()
+    assert feet[:, 2] == pytest.approx([0.0, 0.0], abs=2e-3)
+    assert feet[0, 1] > 0.05 and feet[1, 1] < -0.05
+    zmp = sim.true_zmp()
+    assert feet[1, 1] < zmp[1] < feet[0, 1] and abs(zmp[0] - feet[:, 0].mean()) < 0.05
     # Joint torque sensors report what the motors apply: the knees carry load.
     knee = [g1.joint_names.index("left_knee_joint"), g1.joint_names.index("right_knee_joint")]
     assert np.all(np.abs(state.tau[knee]) > 5.0)

@@ -6,6 +6,8 @@ tests, logs and the fall test, never for the controller.
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
@@ -17,7 +19,7 @@ from wbc_push.types import JointCommand, PushSpec, RobotState
 
 def motor_torque(cmd: JointCommand, q: np.ndarray, dq: np.ndarray, effort: np.ndarray) -> np.ndarray:
     """The drive's law, every physics step: τ = clip(tau + kp (q* − q) + kd (dq* − dq), ±effort)."""
-    return np.clip(cmd.tau + cmd.kp * (cmd.q - q) + cmd.kd * (cmd.dq - dq), -effort, effort)
+    return np.minimum(np.maximum(cmd.tau + cmd.kp * (cmd.q - q) + cmd.kd * (cmd.dq - dq), -effort), effort)
 
 
 class Simulation:
@@ -44,6 +46,9 @@ class Simulation:
         self._foot_body_set = set(self.index.foot_bodies)
         self._is_foot_body = np.zeros(self.model.nbody, dtype=bool)
         self._is_foot_body[list(self.index.foot_bodies)] = True
+        self._foot_bodies = np.array(self.index.foot_bodies)
+        self._sole_centres = np.array([foot.sole_offset + np.array([*foot.sole_polygon.mean(axis=0), 0.0])
+                                       for foot in robot.feet])
         adr, names = self.index.sensor_adr, robot.joint_names
         self._q_adr = np.array([adr[f"{n}_pos"] for n in names])
         self._dq_adr = np.array([adr[f"{n}_vel"] for n in names])
@@ -151,18 +156,15 @@ class Simulation:
 
     def foot_positions(self) -> np.ndarray:
         """Sole centres of the feet in robot-file order, world (n_feet, 3)."""
-        centres = []
-        for foot, body in zip(self.robot.feet, self.index.foot_bodies, strict=True):
-            R = self.data.xmat[body].reshape(3, 3)
-            centroid = foot.sole_polygon.mean(axis=0)
-            centres.append(self.data.xpos[body] + R @ (foot.sole_offset + np.array([centroid[0], centroid[1], 0.0])))
-        return np.array(centres)
+        bodies = self._foot_bodies
+        rotations = self.data.xmat[bodies].reshape(-1, 3, 3)
+        return self.data.xpos[bodies] + np.matmul(rotations, self._sole_centres[:, :, None])[:, :, 0]
 
     def pelvis_roll_pitch(self) -> tuple[float, float]:
-        w, x, y, z = self.data.xquat[self.index.base_body]
-        roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-        pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-        return float(roll), float(pitch)
+        w, x, y, z = self.data.xquat[self.index.base_body].tolist()
+        roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+        pitch = math.asin(min(max(2 * (w * y - z * x), -1.0), 1.0))
+        return roll, pitch
 
     def _floor_contact_rows(self) -> tuple[np.ndarray, np.ndarray]:
         """Indices of the floor contacts and, for each, the robot geom touching the floor."""
@@ -189,16 +191,15 @@ class Simulation:
         m, d = self.model, self.data
         rows, robot_geoms = self._floor_contact_rows()
         other = not bool(self._is_foot_body[m.geom_bodyid[robot_geoms]].all())
-        points, forces = np.zeros((rows.size, 3)), np.zeros((rows.size, 3))
-        wrench = np.zeros(6)
-        floor = self.index.floor_geom
-        frames, positions, geoms = d.contact.frame, d.contact.pos, d.contact.geom
-        for k, i in enumerate(rows):
-            mujoco.mj_contactForce(m, d, int(i), wrench)
-            force = frames[i].reshape(3, 3).T @ wrench[:3]
-            points[k] = positions[i]
-            forces[k] = -force if geoms[i, 0] != floor else force
-        return points, forces, other
+        wrenches = np.zeros((rows.size, 6))
+        for k, i in enumerate(rows.tolist()):
+            mujoco.mj_contactForce(m, d, i, wrenches[k])   # in the contact frame: normal first
+        # contact frame rows are its axes in the world: world force = frameᵀ f; MuJoCo's force acts on the
+        # contact's second geom, so it flips where the floor is not the first
+        frames = d.contact.frame[rows].reshape(-1, 3, 3)
+        forces = np.matmul(frames.transpose(0, 2, 1), wrenches[:, :3, None])[:, :, 0]
+        forces[d.contact.geom[rows, 0] != self.index.floor_geom] *= -1.0
+        return d.contact.pos[rows].copy(), forces, other
 
     def feet_on_floor(self) -> set[int]:
         """Foot bodies in contact with the floor."""

@@ -8,6 +8,7 @@ COG's horizontal speed back under the rest threshold at the end.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -200,10 +201,11 @@ def run_trial(spec: TrialSpec, robot: RobotSpec | None = None, tasks: TaskConfig
         if on_tick is not None:
             on_tick(sim)
         pelvis = sim.pelvis_position()
-        drift = max(drift, float(np.linalg.norm(pelvis[:2] - pelvis0[:2])))
+        drift = max(drift, math.hypot(pelvis[0] - pelvis0[0], pelvis[1] - pelvis0[1]))
         log.record(sim, controller.last_info, command, pelvis)
         if walking and getattr(controller, "gait", None) is not None:
-            tracking.append(float(np.linalg.norm(sim.true_com()[:2] - controller.qp.com.target[:2])))
+            com, target = sim.true_com(), controller.qp.com.target
+            tracking.append(math.hypot(com[0] - target[0], com[1] - target[1]))
         if sim.fallen(tasks.trial):
             fell, fall_time = True, sim.time
             break
