@@ -17,6 +17,7 @@ from wbc_push.envelope import (
     make_cells,
     read_envelope_csv,
     run_envelope,
+    seeds_minimum_threshold,
 )
 
 BOUNDS = {"bound_dv0_mps": 0.3, "bound_dv1_mps": 0.6, "bound_dvN_mps": 0.9}
@@ -45,6 +46,27 @@ def test_bisection_reports_high_when_it_succeeds_and_rejects_bad_intervals():
         bisect_threshold(lambda x: True, 1.0, 1.0, 0.01)
     with pytest.raises(ValueError):
         bisect_threshold(lambda x: True, 0.0, 1.0, 0.0)
+
+
+@pytest.mark.parametrize("per_seed", [(0.5, 0.62, 0.7), (0.7, 0.41, 0.55), (0.3, 0.3, 0.05), (0.0, 0.4, 0.4)])
+def test_seed_minimum_matches_one_bisection_per_seed_with_fewer_trials(per_seed):
+    calls = []
+
+    def succeeds(seed: int, x: float) -> bool:
+        calls.append((seed, x))
+        return x <= per_seed[seed]
+
+    minimum, trials = seeds_minimum_threshold(succeeds, (0, 1, 2), 0.0, 1.2, 0.01)
+    assert min(per_seed) - 0.01 <= minimum <= min(per_seed)
+    assert trials == len(calls)
+    separate = sum(bisect_threshold(lambda x, t=t: x <= t, 0.0, 1.2, 0.01).trials for t in per_seed)
+    assert trials < separate
+
+
+def test_bisection_with_a_high_known_to_fail_does_not_try_it():
+    tried = []
+    found = bisect_threshold(lambda x: tried.append(x) or x <= 0.3, 0.0, 0.5, 0.01, high_fails=True)
+    assert 0.5 not in tried and 0.29 <= found.threshold <= 0.3 and found.trials == len(tried)
 
 
 def test_directions_are_360_over_n_from_zero_and_standing_uses_phase_zero():

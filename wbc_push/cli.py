@@ -149,9 +149,14 @@ def cmd_envelope(args: argparse.Namespace) -> int:
             if not hasattr(make_controller(v, robot, tasks), "walk"):
                 raise ValueError(f"variant '{v}' cannot walk; leave it out of --variants for --gait walk")
     cells = make_cells(variants, args.gait, args.directions, phases)
+    seeds = tuple(range(args.seeds)) if args.noise else (0,)
+    if args.seeds > 1 and not args.noise:
+        # MuJoCo is deterministic: without sensor noise seed k's trial is seed 0's, bit for bit
+        print(f"envelope: without --noise every seed runs the same trial; running seed 0 only "
+              f"(not {args.seeds})", file=sys.stderr, flush=True)
     evaluate = TrialCellEvaluator(robot=args.robot, tasks=args.tasks, body=args.body,
-                                  push_duration=args.push_duration, seeds=tuple(range(args.seeds)),
-                                  tolerance=args.tolerance, high=args.high, steps=args.steps)
+                                  push_duration=args.push_duration, seeds=seeds,
+                                  tolerance=args.tolerance, high=args.high, steps=args.steps, noise=args.noise)
     # falls are the point of an envelope: their QP warnings would bury the progress lines
     logging.getLogger("wbc_push").setLevel(logging.ERROR)
     out = Path(args.out)
@@ -166,12 +171,14 @@ def cmd_envelope(args: argparse.Namespace) -> int:
     command = (f"wbc-push envelope --robot {args.robot} --tasks {args.tasks} --gait {args.gait} "
                f"--variants {','.join(variants)} --directions {args.directions}"
                + (f" --phases {args.phases}" if args.gait == "walk" else "")
-               + f" --seeds {args.seeds} --body {args.body} --push-duration {args.push_duration} --high {args.high}"
+               + f" --seeds {args.seeds}{' --noise' if args.noise else ''} --body {args.body}"
+               f" --push-duration {args.push_duration} --high {args.high}"
                f" --tolerance {args.tolerance} --workers {args.workers} --executor {args.executor}"
                + (f" --scheduler {args.scheduler}" if args.scheduler else "") + f" --out {args.out}")
     notes = [f"robot {args.robot}, task file {args.tasks}, gait {args.gait}, push on {args.body} for "
              f"{args.push_duration} s; ΔV bisected in [0, {args.high}] m/s to {args.tolerance} m/s, "
-             f"{args.seeds} seed(s)",
+             f"{len(seeds)} seed(s)" + (" (sensor noise of the task file's [sim.noise], one draw per seed)"
+                                        if args.noise else " (no sensor noise)"),
              "directions: " + ", ".join(f"{d:g}°" for d in directions(args.directions))
              + " (360/N apart from 0° = +x forward; 90° = +y left)",
              f"wall time of this run: {elapsed:.0f} s on {args.workers} worker(s)"
@@ -241,6 +248,9 @@ def build_parser() -> argparse.ArgumentParser:
     envelope.add_argument("--phases", default="0,0.25,0.5,0.75",
                           help="walking: comma-separated stride phases of the push (standing uses phase 0)")
     envelope.add_argument("--seeds", type=int, default=1, help="seeds 0..N-1 per cell; dv_max is their minimum")
+    envelope.add_argument("--noise", action="store_true",
+                          help="sensor noise ([sim.noise] of the task file), drawn per seed; without it every "
+                               "seed is the same trial and only seed 0 runs")
     envelope.add_argument("--body", default="pelvis", help="body the push is applied to")
     envelope.add_argument("--push-duration", type=float, default=0.1, help="seconds the force acts")
     envelope.add_argument("--high", type=float, default=1.2, help="upper end of the ΔV bisection (m/s)")

@@ -30,17 +30,19 @@ class BisectionResult:
 
 
 def bisect_threshold(succeeds: Callable[[float], bool], low: float, high: float, tolerance: float,
-                     max_trials: int = 30) -> BisectionResult:
+                     max_trials: int = 30, high_fails: bool = False) -> BisectionResult:
     """Largest x in [low, high] with `succeeds(x)`, assuming success is monotone (true below, false above).
 
-    `low` is assumed to succeed and is not tried; `high` is tried first, so an envelope that reaches it is
-    reported as `high` rather than silently capped.
+    `low` is assumed to succeed and is not tried; `high` is tried first (unless `high_fails` says it is
+    already known to fail), so an envelope that reaches it is reported as `high` rather than silently capped.
     """
     if not low < high or tolerance <= 0:
         raise ValueError(f"need low < high and tolerance > 0, got {low}, {high}, {tolerance}")
-    trials = 1
-    if succeeds(high):
-        return BisectionResult(high, high, trials)
+    trials = 0
+    if not high_fails:
+        trials = 1
+        if succeeds(high):
+            return BisectionResult(high, high, trials)
     ok, bad = low, high
     while bad - ok > tolerance and trials < max_trials:
         mid = 0.5 * (ok + bad)
@@ -50,6 +52,29 @@ def bisect_threshold(succeeds: Callable[[float], bool], low: float, high: float,
         else:
             bad = mid
     return BisectionResult(ok, bad, trials)
+
+
+def seeds_minimum_threshold(succeeds: Callable[[int, float], bool], seeds: Sequence[int], low: float, high: float,
+                            tolerance: float) -> tuple[float, int]:
+    """min over `seeds` of each seed's bisection threshold, with fewer trials than one bisection per seed.
+
+    The first seed is bisected on [low, high]. Every further seed is tried at the running minimum m: a seed
+    that succeeds there has its own threshold at or above m (monotone success), so the minimum stands; one
+    that fails is bisected on [low, m]. Returns (minimum, trials run).
+    """
+    minimum, trials = high, 0
+    for i, seed in enumerate(seeds):
+        if i == 0:
+            found = bisect_threshold(lambda x, s=seed: succeeds(s, x), low, high, tolerance)
+        else:
+            if minimum <= low:
+                break
+            trials += 1
+            if succeeds(seed, minimum):
+                continue
+            found = bisect_threshold(lambda x, s=seed: succeeds(s, x), low, minimum, tolerance, high_fails=True)
+        minimum, trials = min(minimum, found.threshold), trials + found.trials
+    return minimum, trials
 
 
 # --- envelope sweeps: cells, their evaluation and the CSV ---------------------------------------------------
@@ -119,9 +144,14 @@ def envelope_row(cell: Cell, dv_max: float, bounds: Mapping[str, float | None], 
 
 @dataclass(frozen=True)
 class TrialCellEvaluator:
-    """Evaluates a cell in MuJoCo: per seed, bisection on ΔV in [0, high]; the cell's dv_max is the smallest
-    threshold over the seeds (conservative). The bounds come from the cell's first trial: they depend on the
-    state when the push starts, not on ΔV. Picklable, so that worker processes can run it."""
+    """Evaluates a cell in MuJoCo: the smallest over the seeds of the largest ΔV in [0, high] recovered from
+    (`seeds_minimum_threshold`: bisection per seed, conservative). The bounds come from the cell's first
+    trial: they depend on the state when the push starts, not on ΔV. Picklable, so that worker processes
+    can run it.
+
+    Per seed the trial runs once up to the push; every ΔV tried then finishes a forked copy of that state
+    (`TrialRun.finish_forked`), and stops at its recovery verdict (DESIGN's 5 s window). Seeds differ only
+    through the sensor noise (`noise`): without it every seed is the same trial."""
 
     robot: str = "g1"
     tasks: str = "default"
@@ -131,28 +161,31 @@ class TrialCellEvaluator:
     tolerance: float = 0.02
     high: float = 1.2
     steps: int = 6
+    noise: bool = False
 
     def __call__(self, cell: Cell) -> dict:
-        from wbc_push.sim.trial import PushRequest, TrialSpec, run_trial
+        from wbc_push.sim.trial import PushRequest, TrialRun, TrialSpec
 
         robot, tasks = _load(self.robot, self.tasks)
         bounds: dict[str, float | None] = {}
-        thresholds, trials = [], 0
-        for seed in self.seeds:
-            def recovered(dv: float, seed: int = seed) -> bool:
-                spec = TrialSpec(robot=self.robot, tasks=self.tasks, variant=cell.variant, gait=cell.gait,
-                                 push=PushRequest(self.body, cell.direction_deg, dv, self.push_duration),
-                                 seed=seed, phase=cell.phase, steps=self.steps)
-                result = run_trial(spec, robot, tasks)
-                if not bounds:
-                    # a robot that fell before the push began has no bounds at all: same as a bound of 0
-                    bounds.update({k: result.metrics.get(k) for k in BOUND_KEYS})
-                return result.recovered
+        runs: dict[int, TrialRun] = {}
 
-            found = bisect_threshold(recovered, 0.0, self.high, self.tolerance)
-            thresholds.append(found.threshold)
-            trials += found.trials
-        return envelope_row(cell, min(thresholds), bounds, trials)
+        def recovered(seed: int, dv: float) -> bool:
+            run = runs.get(seed)
+            if run is None:
+                spec = TrialSpec(robot=self.robot, tasks=self.tasks, variant=cell.variant, gait=cell.gait,
+                                 push=PushRequest(self.body, cell.direction_deg, 0.0, self.push_duration),
+                                 seed=seed, phase=cell.phase, steps=self.steps, noise=self.noise)
+                run = runs[seed] = TrialRun(spec, robot, tasks, metrics=False, stop_when_decided=True)
+                run.run_until_push()
+            result = run.finish_forked(PushRequest(self.body, cell.direction_deg, dv, self.push_duration))
+            if not bounds:
+                # a robot that fell before the push began has no bounds at all: same as a bound of 0
+                bounds.update({k: result.metrics.get(k) for k in BOUND_KEYS})
+            return result.recovered
+
+        dv_max, trials = seeds_minimum_threshold(recovered, self.seeds, 0.0, self.high, self.tolerance)
+        return envelope_row(cell, dv_max, bounds, trials)
 
 
 @functools.cache

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import pickle
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -138,99 +140,223 @@ def push_bounds(sim: Simulation, direction_deg: float, robot: RobotSpec, n_steps
             "bound_dvN_mps": bound_delta_v(r, omega, l_max, dt, n_steps), "bound_steps": n_steps}
 
 
-def run_trial(spec: TrialSpec, robot: RobotSpec | None = None, tasks: TaskConfig | None = None,
-              keep_log: bool = False, on_tick: Callable[[Simulation], None] | None = None) -> TrialResult:
-    """Run one closed-loop trial in MuJoCo. The controller only ever sees `Simulation.read_state()`.
-
-    `on_tick(sim)` runs after every control period (for rendering); it must not change the simulation.
-    """
-    if spec.gait not in GAITS:
-        raise ValueError(f"unknown gait '{spec.gait}'; expected one of {list(GAITS)}")
-    robot = robot or load_robot(spec.robot)
-    tasks = tasks or load_tasks(spec.tasks)
-    if spec.ankle_ft is not None and spec.ankle_ft != robot.has_ankle_ft:
-        robot = dataclasses.replace(robot, has_ankle_ft=spec.ankle_ft)
-    sim = Simulation(robot, tasks.sim, spec.control_rate_hz, seed=spec.seed, noise=spec.noise)
-    controller = make_controller(spec.variant, robot, tasks, sim.control_period)
-    walking = spec.gait == "walk"
+def _push_start(spec: TrialSpec, tasks: TaskConfig, control_period: float) -> float:
     g = tasks.gait
-    stride = 2.0 * (g.single_support + g.double_support)
-    push_start = tasks.trial.settle
-    if walking:
-        if not hasattr(controller, "walk"):
-            raise ValueError(f"variant '{spec.variant}' cannot walk")
-        if not 0.0 <= spec.phase < 1.0:
-            raise ValueError(f"push phase must be in [0, 1), got {spec.phase}")
+    start = tasks.trial.settle
+    if spec.gait == "walk":
         # the pattern starts one tick after the walk request; its first single support stands on the right
         # foot, the second (the first "left single support") one step later
-        push_start += (sim.control_period + g.initial_hold + g.initial_double_support + g.single_support
-                       + g.double_support + spec.phase * stride)
-    push_end = push_start
-    if spec.push is not None:
-        p = spec.push
-        sim.add_push(PushSpec.from_delta_v(p.body, p.direction_deg, p.dv, robot.total_mass, push_start, p.duration))
-        push_end = push_start + p.duration
-    duration = spec.duration if spec.duration is not None else push_end + tasks.trial.recovery_window
-    if walking and spec.duration is None:
-        walk_time = (g.initial_hold + g.initial_double_support + (spec.steps + 1) * g.single_support
-                     + spec.steps * g.double_support + g.final_double_support)
-        st = tasks.stepping
-        # a push interrupts the walk: one capture step, a rest, then the rest of the walk as a new pattern
-        interruption = (st.step_time + st.rest_time + g.initial_hold + g.initial_double_support
-                        + g.final_double_support + tasks.trial.walk_rest) if spec.push is not None else 0.0
-        duration = max(duration, tasks.trial.settle + walk_time + tasks.trial.walk_rest + interruption)
-    log = TrialLog()
-    pelvis0 = sim.pelvis_position()
-    drift = 0.0
-    bound = None
-    fell, fall_time = False, None
-    ticks = 0
-    walk_requested = False
-    tracking: list[float] = []
-    while sim.time < duration - 1e-9:
-        if walking and not walk_requested and sim.time >= tasks.trial.settle - 1e-9:
+        stride = 2.0 * (g.single_support + g.double_support)
+        start += (control_period + g.initial_hold + g.initial_double_support + g.single_support
+                  + g.double_support + spec.phase * stride)
+    return start
+
+
+class TrialRun:
+    """One trial, stepped in the open: `run_trial` runs it to the end; an envelope runs it to just before the
+    push (`run_until_push`), then finishes copies of it with different push sizes (`finish_forked`).
+
+    Recovered (DESIGN, "Trials and benchmarks"), judged when the recovery window after the push ends: not
+    fallen, and back at rest (standing), or walking its pattern again or at rest after at most
+    `MAX_RECOVERY_STEPS` capture steps (walking). A trial that runs past the window must also stay up to
+    its end. With `stop_when_decided` the trial ends at the verdict. Without a push: not fallen, at rest at
+    the end.
+    """
+
+    MAX_RECOVERY_STEPS = 3
+
+    def __init__(self, spec: TrialSpec, robot: RobotSpec | None = None, tasks: TaskConfig | None = None,
+                 keep_log: bool = False, on_tick: Callable[[Simulation], None] | None = None,
+                 metrics: bool = True, stop_when_decided: bool = False) -> None:
+        if spec.gait not in GAITS:
+            raise ValueError(f"unknown gait '{spec.gait}'; expected one of {list(GAITS)}")
+        robot = robot or load_robot(spec.robot)
+        tasks = tasks or load_tasks(spec.tasks)
+        if spec.ankle_ft is not None and spec.ankle_ft != robot.has_ankle_ft:
+            robot = dataclasses.replace(robot, has_ankle_ft=spec.ankle_ft)
+        self.spec, self.robot, self.tasks = spec, robot, tasks
+        self.keep_log, self.on_tick = keep_log, on_tick
+        self.metrics, self.stop_when_decided = metrics, stop_when_decided
+        self.sim = sim = Simulation(robot, tasks.sim, spec.control_rate_hz, seed=spec.seed, noise=spec.noise)
+        self.controller = make_controller(spec.variant, robot, tasks, sim.control_period)
+        self.walking = spec.gait == "walk"
+        g = tasks.gait
+        if self.walking:
+            if not hasattr(self.controller, "walk"):
+                raise ValueError(f"variant '{spec.variant}' cannot walk")
+            if not 0.0 <= spec.phase < 1.0:
+                raise ValueError(f"push phase must be in [0, 1), got {spec.phase}")
+        self.push_start = _push_start(spec, tasks, sim.control_period)
+        self.push_end = self.push_start
+        if spec.push is not None:
+            self._add_push(spec.push)
+            self.push_end = self.push_start + spec.push.duration
+        self.window_end = self.push_end + tasks.trial.recovery_window
+        duration = spec.duration if spec.duration is not None else self.window_end
+        if self.walking and spec.duration is None:
+            walk_time = (g.initial_hold + g.initial_double_support + (spec.steps + 1) * g.single_support
+                         + spec.steps * g.double_support + g.final_double_support)
+            st = tasks.stepping
+            # a push interrupts the walk: one capture step, a rest, then the rest of the walk as a new pattern
+            interruption = (st.step_time + st.rest_time + g.initial_hold + g.initial_double_support
+                            + g.final_double_support + tasks.trial.walk_rest) if spec.push is not None else 0.0
+            duration = max(duration, tasks.trial.settle + walk_time + tasks.trial.walk_rest + interruption)
+        self.duration = duration
+        self.log = TrialLog()
+        self.pelvis0 = sim.pelvis_position()
+        self.drift = 0.0
+        self.bound: dict[str, float] | None = None
+        self.fell, self.fall_time = False, None
+        self.verdict: bool | None = None     # recovered, judged at the window's end
+        self.ticks = 0
+        self.walk_requested = False
+        self.tracking: list[float] = []
+        self._capture_steps_before_push: int | None = None
+
+    def _add_push(self, push: PushRequest) -> None:
+        self.sim.pushes.clear()
+        self.sim.add_push(PushSpec.from_delta_v(push.body, push.direction_deg, push.dv, self.robot.total_mass,
+                                                self.push_start, push.duration))
+
+    @property
+    def done(self) -> bool:
+        return (self.fell or self.sim.time >= self.duration - 1e-9
+                or (self.stop_when_decided and self.verdict is not None))
+
+    def _judge(self) -> bool:
+        """The recovery verdict at the window's end (see the class docstring)."""
+        speed = self.sim.true_com_velocity()[:2]
+        at_rest = math.hypot(speed[0], speed[1]) < self.tasks.trial.rest_velocity
+        if not self.walking:
+            return at_rest
+        steps = len(getattr(self.controller, "capture_steps", [])) - (self._capture_steps_before_push or 0)
+        walking_again = bool(getattr(self.controller, "walking", False))
+        return steps <= self.MAX_RECOVERY_STEPS and (walking_again or at_rest)
+
+    def tick(self) -> None:
+        sim, controller, spec, tasks = self.sim, self.controller, self.spec, self.tasks
+        if self.walking and not self.walk_requested and sim.time >= tasks.trial.settle - 1e-9:
             controller.walk(spec.steps)
-            walk_requested = True
-        if spec.push is not None and bound is None and sim.time >= push_start - 1e-9:
-            bound = push_bounds(sim, spec.push.direction_deg, robot, tasks.trial.bound_steps)
+            self.walk_requested = True
+        if spec.push is not None and self.bound is None and sim.time >= self.push_start - 1e-9:
+            self.bound = push_bounds(sim, spec.push.direction_deg, self.robot, tasks.trial.bound_steps)
+            self._capture_steps_before_push = len(getattr(controller, "capture_steps", []))
         state = sim.read_state()
         command = controller.step(state)
         sim.apply(command)
         sim.step()
-        ticks += 1
-        if on_tick is not None:
-            on_tick(sim)
+        self.ticks += 1
+        if self.on_tick is not None:
+            self.on_tick(sim)
         pelvis = sim.pelvis_position()
-        drift = max(drift, math.hypot(pelvis[0] - pelvis0[0], pelvis[1] - pelvis0[1]))
-        log.record(sim, controller.last_info, command, pelvis)
-        if walking and getattr(controller, "gait", None) is not None:
+        self.drift = max(self.drift, math.hypot(pelvis[0] - self.pelvis0[0], pelvis[1] - self.pelvis0[1]))
+        if self.metrics or self.keep_log:
+            self.log.record(sim, controller.last_info, command, pelvis)
+        if self.walking and getattr(controller, "gait", None) is not None:
             com, target = sim.true_com(), controller.qp.com.target
-            tracking.append(math.hypot(com[0] - target[0], com[1] - target[1]))
+            self.tracking.append(math.hypot(com[0] - target[0], com[1] - target[1]))
         if sim.fallen(tasks.trial):
-            fell, fall_time = True, sim.time
-            break
-    final_speed = float(np.linalg.norm(sim.true_com_velocity()[:2]))
-    recovered = (not fell) and final_speed < tasks.trial.rest_velocity
-    arrays = log.arrays()
-    metrics: dict[str, object] = {"estimator": estimator_rms(arrays)}
-    if spec.push is not None:
-        metrics["detection"] = detection(arrays, push_start)
-        metrics["am_decay_s"] = angular_momentum_decay(arrays, push_start, push_end)
-        metrics["zmp_p2p_m"] = zmp_peak_to_peak(arrays, push_end, spec.push.direction_deg)
-    metrics["push_detections"] = false_detections(arrays)
-    if walking or spec.push is not None:
-        metrics["steps_taken"] = int(getattr(controller, "steps_taken", 0))
-    if walking:
-        metrics["distance_m"] = float(sim.pelvis_position()[0] - pelvis0[0])
-        metrics["com_tracking_rms_m"] = float(np.sqrt(np.mean(np.square(tracking)))) if tracking else None
-    if walking or spec.push is not None:
-        steps = list(getattr(controller, "capture_steps", []))
-        metrics["capture_steps"] = len(steps)
-        extensions = [s.extension for s in steps if s.extension is not None]
-        extensions += list(getattr(controller, "walk_extensions", []))
-        metrics["step_extension_m"] = extensions[0] if extensions else (0.0 if walking else None)
-    if bound is not None:
-        metrics.update(bound)
-    return TrialResult(fell, fall_time, recovered, sim.time, ticks, controller.stats.qp_failures, drift,
-                       final_speed, None if bound is None else bound["bound_dv0_mps"], metrics,
-                       arrays if keep_log else {})
+            self.fell, self.fall_time = True, sim.time
+        if spec.push is not None and self.verdict is None:
+            if self.fell:
+                self.verdict = False
+            elif sim.time >= self.window_end - 1e-9:
+                self.verdict = self._judge()
+
+    def run_until(self, t: float) -> None:
+        while not self.done and self.sim.time < t - 1e-9:
+            self.tick()
+
+    def run_until_push(self) -> None:
+        """Run up to the tick at which the push begins (the state every push size of this trial shares)."""
+        self.run_until(self.push_start)
+
+    def finish(self) -> TrialResult:
+        while not self.done:
+            self.tick()
+        return self.result()
+
+    def finish_forked(self, push: PushRequest) -> TrialResult:
+        """Finish a copy of this run, from where it stands, with `push` instead of the push it was made with.
+
+        The copy is a forked process (exact: the same memory, so the same result as a fresh `run_trial`
+        with `push`); this run stays where it is, for the next push. Only for runs stopped before the push
+        began. Where `os.fork` does not exist, the trial is rerun from the start instead.
+        """
+        if self.spec.push is None or self.bound is not None:
+            raise ValueError("finish_forked needs a push trial stopped before its push began")
+        spec = dataclasses.replace(self.spec, push=push)
+        if not hasattr(os, "fork"):
+            return TrialRun(spec, self.robot, self.tasks, self.keep_log, None, self.metrics,
+                            self.stop_when_decided).finish()
+        read_end, write_end = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the child: finish the trial, send the result, leave without running any cleanup
+            code = 0
+            try:
+                os.close(read_end)
+                self.spec = spec
+                self._add_push(push)
+                payload = pickle.dumps(("result", self.finish()))
+            except BaseException as exc:  # every failure goes back to the parent
+                payload, code = pickle.dumps(("error", f"{type(exc).__name__}: {exc}")), 1
+            with os.fdopen(write_end, "wb") as out:
+                out.write(payload)
+            os._exit(code)
+        os.close(write_end)
+        with os.fdopen(read_end, "rb") as received:
+            data = received.read()
+        os.waitpid(pid, 0)
+        if not data:
+            raise RuntimeError(f"forked trial (pid {pid}) died without a result")
+        kind, value = pickle.loads(data)
+        if kind != "result":
+            raise RuntimeError(f"forked trial failed: {value}")
+        return value
+
+    def result(self) -> TrialResult:
+        sim, spec, controller, tasks = self.sim, self.spec, self.controller, self.tasks
+        speed = sim.true_com_velocity()[:2]
+        final_speed = math.hypot(speed[0], speed[1])
+        if spec.push is None:
+            recovered = (not self.fell) and final_speed < tasks.trial.rest_velocity
+        else:
+            recovered = bool(self.verdict) and not self.fell
+        arrays = self.log.arrays() if (self.metrics or self.keep_log) else {}
+        metrics: dict[str, object] = {}
+        if self.metrics:
+            metrics["estimator"] = estimator_rms(arrays)
+            if spec.push is not None:
+                metrics["detection"] = detection(arrays, self.push_start)
+                metrics["am_decay_s"] = angular_momentum_decay(arrays, self.push_start, self.push_end)
+                metrics["zmp_p2p_m"] = zmp_peak_to_peak(arrays, self.push_end, spec.push.direction_deg)
+            metrics["push_detections"] = false_detections(arrays)
+        if self.walking or spec.push is not None:
+            metrics["steps_taken"] = int(getattr(controller, "steps_taken", 0))
+        if self.walking:
+            metrics["distance_m"] = float(sim.pelvis_position()[0] - self.pelvis0[0])
+            tracking = self.tracking
+            metrics["com_tracking_rms_m"] = float(np.sqrt(np.mean(np.square(tracking)))) if tracking else None
+        if self.walking or spec.push is not None:
+            steps = list(getattr(controller, "capture_steps", []))
+            metrics["capture_steps"] = len(steps)
+            extensions = [s.extension for s in steps if s.extension is not None]
+            extensions += list(getattr(controller, "walk_extensions", []))
+            metrics["step_extension_m"] = extensions[0] if extensions else (0.0 if self.walking else None)
+        if self.bound is not None:
+            metrics.update(self.bound)
+        return TrialResult(self.fell, self.fall_time, recovered, sim.time, self.ticks, controller.stats.qp_failures,
+                           self.drift, final_speed, None if self.bound is None else self.bound["bound_dv0_mps"],
+                           metrics, arrays if self.keep_log else {})
+
+
+def run_trial(spec: TrialSpec, robot: RobotSpec | None = None, tasks: TaskConfig | None = None,
+              keep_log: bool = False, on_tick: Callable[[Simulation], None] | None = None,
+              metrics: bool = True, stop_when_decided: bool = False) -> TrialResult:
+    """Run one closed-loop trial in MuJoCo. The controller only ever sees `Simulation.read_state()`.
+
+    `on_tick(sim)` runs after every control period (for rendering); it must not change the simulation.
+    `metrics` False keeps no per-tick log and reports only the outcome (envelopes); `stop_when_decided`
+    ends a push trial at its recovery verdict (see `TrialRun`).
+    """
+    return TrialRun(spec, robot, tasks, keep_log, on_tick, metrics, stop_when_decided).finish()

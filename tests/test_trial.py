@@ -1,0 +1,46 @@
+"""Trials: the recovery verdict's window, lean trials, and finishing forked copies of a run (envelopes)."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import pytest
+
+from wbc_push.sim.trial import PushRequest, TrialRun, TrialSpec, run_trial
+
+
+@pytest.fixture(scope="module")
+def short_window(tasks):
+    """The default task file with a 1 s recovery window and settle time 0.5 s, to keep these trials short."""
+    return dataclasses.replace(tasks, trial=dataclasses.replace(tasks.trial, recovery_window=1.0, settle=0.5))
+
+
+def test_a_push_trial_stopped_at_its_verdict_ends_with_the_window(g1, short_window):
+    push = PushRequest("pelvis", 90.0, 0.15, 0.1)
+    result = run_trial(TrialSpec(push=push), g1, short_window, metrics=False, stop_when_decided=True)
+    assert result.recovered and not result.fell
+    assert result.duration_s == pytest.approx(0.5 + 0.1 + 1.0, abs=3e-3)
+    assert "estimator" not in result.metrics and not result.log      # lean: outcome and bounds only
+    assert result.metrics["bound_dv0_mps"] > 0.0
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="forking needs os.fork")
+def test_forked_finishes_match_fresh_trials_and_leave_the_run_where_it_was(g1, short_window):
+    base = TrialSpec(push=PushRequest("pelvis", 0.0, 0.0, 0.1))
+    run = TrialRun(base, g1, short_window, metrics=False, stop_when_decided=True)
+    run.run_until_push()
+    ticks = run.ticks
+    for dv in (0.2, 1.2):   # one the robot takes, one it cannot
+        push = PushRequest("pelvis", 0.0, dv, 0.1)
+        forked = run.finish_forked(push)
+        fresh = run_trial(dataclasses.replace(base, push=push), g1, short_window, metrics=False,
+                          stop_when_decided=True)
+        assert (forked.recovered, forked.fell, forked.ticks) == (fresh.recovered, fresh.fell, fresh.ticks)
+        assert forked.final_com_speed_mps == pytest.approx(fresh.final_com_speed_mps, rel=1e-6, abs=1e-9)
+        assert forked.metrics["bound_dv1_mps"] == pytest.approx(fresh.metrics["bound_dv1_mps"])
+        assert run.ticks == ticks and run.bound is None   # the parent did not move
+    assert forked.fell and not forked.recovered
+    run.finish()   # past its push start, the run has nothing left to share
+    with pytest.raises(ValueError):
+        run.finish_forked(push)
