@@ -94,9 +94,16 @@ class JointTorqueWrenchObserver:
         self.alpha = 1.0 - np.exp(-2.0 * np.pi * cutoff_hz * period)
         self._v_prev: np.ndarray | None = None
         self._wrenches: np.ndarray | None = None
+        self._J: np.ndarray | None = None   # (6 · feet) x joints, rewritten every update
 
     def reset(self) -> None:
         self._v_prev, self._wrenches = None, None
+
+    def _jacobian_buffer(self, n_feet: int) -> np.ndarray:
+        buffer = self._J
+        if buffer is None or buffer.shape[0] != 6 * n_feet:
+            buffer = self._J = np.empty((6 * n_feet, self.n_joints))
+        return buffer
 
     def update(self, terms: ModelTerms, tau_measured: np.ndarray, jacobians: list[np.ndarray]) -> np.ndarray:
         n = self.n_joints
@@ -105,7 +112,9 @@ class JointTorqueWrenchObserver:
         if self._v_prev is not None:
             generalised += terms.mass_matrix[-n:] @ ((v - self._v_prev) / self.period)
         self._v_prev = v.copy()
-        J = np.concatenate([jac[:, -n:] for jac in jacobians])
+        J = self._jacobian_buffer(len(jacobians))
+        for i, jac in enumerate(jacobians):
+            J[6 * i: 6 * (i + 1)] = jac[:, -n:]
         JJt = J @ J.T
         JJt.flat[:: JJt.shape[0] + 1] += self.damping
         rhs = J @ generalised
@@ -335,8 +344,8 @@ class StateEstimator:
                 self.anchors[light, :2] = (q[:3] + relative[light])[:, :2]
         else:
             rows = [i for i, f in enumerate(self.feet) if f in self.stance]
-            q[:3] = (self.anchors[rows] - relative[rows]).mean(axis=0)
-            v[:3] = R.T @ -velocity[rows].mean(axis=0)
+            q[:3] = (self.anchors[rows] - relative[rows]).sum(axis=0) * (1.0 / len(rows))
+            v[:3] = R.T @ (velocity[rows].sum(axis=0) * (-1.0 / len(rows)))
         mark = time.perf_counter()
         terms = self.terms_computer.compute(q, v)
         self.terms_time_s = time.perf_counter() - mark   # the model terms, shared with the QP (benchmarks)
