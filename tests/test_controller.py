@@ -140,3 +140,20 @@ def test_an_exception_inside_a_tick_gives_the_safe_command_and_is_counted(g1, ta
     sim.apply(command)
     sim.step()
     assert not ctrl.step(sim.read_state()).safe_fallback      # the next tick runs normally
+
+
+def test_support_of_a_planned_stance_foot_not_yet_felt_comes_from_the_kinematics(g1, tasks):
+    """Walking, the pattern can plan a stance on a foot the estimator does not feel on the ground yet (no
+    anchor): the capture test's support is then taken where the leg kinematics put that sole."""
+    sim = Simulation(g1, tasks.sim)
+    ctrl = PushRecoveryController(g1, tasks, sim.control_period)
+    for _ in range(20):
+        sim.apply(ctrl.step(sim.read_state()))
+        sim.step()
+    est = ctrl.last_info.estimate
+    felt_left_only = dataclasses.replace(est, sole_positions={"left": est.sole_positions["left"]})
+    ctrl.planned_stance = ("right",)
+    normals, offsets = ctrl._support_halfplanes(felt_left_only)
+    right = est.terms.contacts["right_sole"].translation[:2]
+    assert normals.shape == (4, 2) and np.all(normals @ right <= offsets + 0.02)   # around the right sole
+    assert np.any(normals @ est.sole_positions["left"][:2] > offsets)              # not the left one

@@ -394,16 +394,21 @@ class PushRecoveryController:
         return self._standing_height - (length - math.sqrt(length * length - half * half))
 
     def _support_halfplanes(self, est: EstimatedState) -> tuple[np.ndarray, np.ndarray]:
-        """Half-planes of the planned stance soles' hull at their anchors, shrunk by the stepping margin;
-        recomputed only when the anchors or the stance change."""
-        key = (self.planned_stance, *(est.sole_positions[f].tobytes() for f in self.planned_stance
-                                      if f in est.sole_positions))
+        """Half-planes of the planned stance soles' hull at their anchors (a planned stance foot the estimator
+        does not feel on the ground yet: where the kinematics put it), shrunk by the stepping margin;
+        recomputed only when those positions or the stance change."""
+        origins = {}
+        for foot in self.robot.feet:
+            if foot.name in self.planned_stance:
+                anchor = est.sole_positions.get(foot.name)
+                origins[foot.name] = anchor if anchor is not None else est.terms.contacts[foot.sole_frame].translation
+        key = (self.planned_stance, *(origin.tobytes() for origin in origins.values()))
         if key == self._support_key:
             return self._support_hull
         points = []
         for foot in self.robot.feet:
-            origin = est.sole_positions.get(foot.name)
-            if origin is None or foot.name not in self.planned_stance:
+            origin = origins.get(foot.name)
+            if origin is None:
                 continue
             for x, y in foot.sole_polygon:
                 points.append(origin[:2] + (self._heading @ np.array([x, y, 0.0]))[:2])
