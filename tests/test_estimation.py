@@ -182,5 +182,27 @@ def test_a_tilted_foot_does_not_anchor_the_base_while_the_other_is_flat(g1, task
     assert np.linalg.norm(tilted.q[:3] - flat.q[:3]) < 5e-4
     loose = copy.deepcopy(ctrl.estimator)
     loose._flat_cosine = -1.0                    # every foot counts as flat: the rolled one pulls the base
+    loose.config = dataclasses.replace(loose.config, slip_tolerance=1.0)   # (and no slip re-anchoring)
     moved = loose.update(dataclasses.replace(state, q=tilted_q))
     assert np.linalg.norm(moved.q[:3] - flat.q[:3]) > 2e-3
+
+
+def test_a_foot_that_slid_under_load_is_re_anchored_from_the_other(g1, tasks):
+    """Both feet loaded, the anchors must agree with the legs' measured sole-to-sole vector: a foot found
+    off by more than the slip tolerance slid, the lighter one, and is re-anchored from the heavier."""
+    import copy
+
+    sim, ctrl = _standing_closed_loop(g1, tasks)
+    state = sim.read_state()
+    truth = copy.deepcopy(ctrl.estimator).update(state)
+    slipped = copy.deepcopy(ctrl.estimator)
+    slipped._load_share = [0.3, 0.7]                      # the left foot carries less
+    slipped.anchors[0, :2] += [0.0, 0.011]                # and is believed 11 mm from where it is
+    est = slipped.update(state)
+    assert est.sole_positions["left"][:2] == pytest.approx(truth.sole_positions["left"][:2], abs=5e-4)
+    assert est.q[:3] == pytest.approx(truth.q[:3], abs=5e-4)
+    small = copy.deepcopy(ctrl.estimator)
+    small.anchors[0, :2] += [0.0, 0.5 * tasks.estimation.slip_tolerance]   # within the tolerance: kept
+    kept = small.update(state)
+    assert kept.sole_positions["left"][1] == pytest.approx(truth.sole_positions["left"][1]
+                                                           + 0.5 * tasks.estimation.slip_tolerance, abs=1e-6)

@@ -342,6 +342,16 @@ class StateEstimator:
             light = [s < self.config.slip_load_share for s in share]
             if any(light):
                 self.anchors[light, :2] = (q[:3] + relative[light])[:, :2]
+            elif len(self.feet) == 2:
+                # Both loaded: the legs measure how far apart the soles are. When the anchors disagree with
+                # that by more than the slip tolerance, a foot has slid: the lighter one, which is
+                # re-anchored where the heavier one's anchor and the legs put it.
+                measured = (relative[0] - relative[1])[:2]
+                anchored = (self.anchors[0] - self.anchors[1])[:2]
+                if math.hypot(*(measured - anchored)) > self.config.slip_tolerance:
+                    slid, held = (0, 1) if share[0] < share[1] else (1, 0)
+                    self.anchors[slid, :2] = (self.anchors[held] + relative[slid] - relative[held])[:2]
+                    q[:3] = weights @ (self.anchors - relative)
         else:
             rows = [i for i, f in enumerate(self.feet) if f in self.stance]
             q[:3] = (self.anchors[rows] - relative[rows]).sum(axis=0) * (1.0 / len(rows))

@@ -90,6 +90,7 @@ class EstimationConfig:
     warmup_s: float               # filters settle for this long before pushes are looked for
     reanchor_distance: float      # a foot landing closer than this to where it left keeps its old anchor
     slip_load_share: float        # a foot in contact carrying less than this share follows the loaded one
+    slip_tolerance: float         # both loaded: anchors this far off the legs' sole-to-sole vector mean a slip
     anchor_max_tilt: float        # a foot tilted more than this (rad) is rocking on an edge: it does not anchor
 
 
@@ -286,6 +287,7 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         warmup_s=e.number("warmup_s", low=0.0, high=10.0),
         reanchor_distance=e.number("reanchor_distance_m", low=0.0, high=0.5),
         slip_load_share=e.number("slip_load_share", low=0.0, high=0.5),
+        slip_tolerance=e.number("slip_tolerance_m", low=0.0, high=0.1),
         anchor_max_tilt=e.number("anchor_max_tilt_rad", low=0.0, high=1.0),
     )
     pm = root.section("push_monitor")
