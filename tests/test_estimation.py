@@ -189,14 +189,15 @@ def test_a_tilted_foot_does_not_anchor_the_base_while_the_other_is_flat(g1, task
 
 def test_a_foot_that_slid_under_load_is_re_anchored_from_the_other(g1, tasks):
     """Both feet loaded, the anchors must agree with the legs' measured sole-to-sole vector: a foot found
-    off by more than the slip tolerance slid, the lighter one, and is re-anchored from the heavier."""
+    off by more than the slip tolerance slid, the one nearer its friction limit, and is re-anchored from the
+    other."""
     import copy
 
     sim, ctrl = _standing_closed_loop(g1, tasks)
     state = sim.read_state()
     truth = copy.deepcopy(ctrl.estimator).update(state)
     slipped = copy.deepcopy(ctrl.estimator)
-    slipped._load_share = [0.3, 0.7]                      # the left foot carries less
+    slipped._friction_use, slipped._last_slip = [0.5, 0.1], None   # the left foot is nearer its friction limit
     slipped.anchors[0, :2] += [0.0, 0.011]                # and is believed 11 mm from where it is
     est = slipped.update(state)
     assert est.sole_positions["left"][:2] == pytest.approx(truth.sole_positions["left"][:2], abs=5e-4)

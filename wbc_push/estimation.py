@@ -302,6 +302,8 @@ class StateEstimator:
         self._acc_filtered: np.ndarray | None = None
         self._ticks = 0
         self._load_share = [1.0 / len(self.feet)] * len(self.feet)
+        self._friction_use = [0.0] * len(self.feet)   # |f_xy| / f_z per foot (sole frame), last tick
+        self._last_slip: tuple[int, float] | None = None   # (foot index, time) of the last re-anchored slide
 
     def _base_rotation(self, imu_quat: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float, float]]:
         w, x, y, z = quat_multiply(tuple(imu_quat.tolist()), self._base_in_imu)
@@ -344,12 +346,19 @@ class StateEstimator:
                 self.anchors[light, :2] = (q[:3] + relative[light])[:, :2]
             elif len(self.feet) == 2:
                 # Both loaded: the legs measure how far apart the soles are. When the anchors disagree with
-                # that by more than the slip tolerance, a foot has slid: the lighter one, which is
-                # re-anchored where the heavier one's anchor and the legs put it.
+                # that by more than the slip tolerance, a foot has slid: the one nearer its friction limit
+                # (horizontal over normal force, last tick's wrenches), or the one that slid last if that was
+                # less than `slip_memory` ago (a slide goes on), re-anchored where the other's anchor and the
+                # legs put it.
                 measured = (relative[0] - relative[1])[:2]
                 anchored = (self.anchors[0] - self.anchors[1])[:2]
                 if math.hypot(*(measured - anchored)) > self.config.slip_tolerance:
-                    slid, held = (0, 1) if share[0] < share[1] else (1, 0)
+                    if self._last_slip is not None and state.t - self._last_slip[1] <= self.config.slip_memory:
+                        slid = self._last_slip[0]
+                    else:
+                        slid = 0 if self._friction_use[0] > self._friction_use[1] else 1
+                    held = 1 - slid
+                    self._last_slip = (slid, state.t)
                     self.anchors[slid, :2] = (self.anchors[held] + relative[slid] - relative[held])[:2]
                     q[:3] = weights @ (self.anchors - relative)
         else:
@@ -370,6 +379,7 @@ class StateEstimator:
                                             [terms.contacts[f].jacobian for f in self._sole_frames])
         normal_forces = (rotations[:, 2, :] * wrenches[:, :3]).sum(axis=1).tolist()   # world f_z per foot
         loads = [max(fz, 0.0) for fz in normal_forces]
+        self._friction_use = [math.hypot(w[0], w[1]) / max(w[2], 1e-6) for w in wrenches.tolist()]
         total = sum(loads)
         self._load_share = [load / total for load in loads] if total > 1e-6 else [1.0 / len(loads)] * len(loads)
         stance = self.contacts.update(dict(zip(self.feet, normal_forces, strict=True)))
