@@ -2,7 +2,9 @@
 
 `StateEstimator` runs once per tick:
 1. floating-base orientation and angular velocity from the IMU;
-2. base position and linear velocity from leg kinematics, anchored at the feet in contact;
+2. base position and linear velocity from leg kinematics, anchored at the feet in contact (weighted by
+   their load; a tilted foot does not anchor while the other is flat; a foot that slides is re-anchored
+   from the other when the anchors stop agreeing with the legs' sole-to-sole vector);
 3. the model terms (Pinocchio) at that state, shared with the whole-body QP;
 4. foot wrenches: from ankle F/T sensors when the robot has them, otherwise estimated from the measured
    joint torques through the contact Jacobians and the model's dynamics (`JointTorqueWrenchObserver`);
