@@ -44,3 +44,12 @@ def test_forked_finishes_match_fresh_trials_and_leave_the_run_where_it_was(g1, s
     run.finish()   # past its push start, the run has nothing left to share
     with pytest.raises(ValueError):
         run.finish_forked(push)
+
+
+def test_a_push_trial_told_to_end_before_its_window_is_judged_at_its_end(g1, short_window):
+    early = run_trial(TrialSpec(push=PushRequest("pelvis", 90.0, 0.05, 0.1), duration=1.2), g1, short_window,
+                      metrics=False)
+    assert early.duration_s == pytest.approx(1.2, abs=3e-3) and early.recovered
+    moving = run_trial(TrialSpec(push=PushRequest("pelvis", 0.0, 0.3, 0.1), duration=0.62), g1, short_window,
+                       metrics=False)   # 20 ms after a big push the COG is anything but at rest
+    assert not moving.fell and not moving.recovered

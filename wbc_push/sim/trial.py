@@ -1,8 +1,8 @@
 """Trials (DESIGN: "Trials and benchmarks"): a robot, a task file, a gait, a push, a seed -> a result + log.
 
 Fell: pelvis below 60 % of its nominal height, |roll| > 0.8 rad or |pitch| > 1.0 rad, or any body but the
-feet on the floor. Recovered (standing): not fallen for the recovery window after the push ends and the
-COG's horizontal speed back under the rest threshold at the end.
+feet on the floor. Recovered: judged when the recovery window after the push ends (see `TrialRun`): not
+fallen, and at rest (standing: horizontal COG speed under the rest threshold) or walking again (walking).
 """
 
 from __future__ import annotations
@@ -159,8 +159,8 @@ class TrialRun:
     Recovered (DESIGN, "Trials and benchmarks"), judged when the recovery window after the push ends: not
     fallen, and back at rest (standing), or walking its pattern again or at rest after at most
     `MAX_RECOVERY_STEPS` capture steps (walking). A trial that runs past the window must also stay up to
-    its end. With `stop_when_decided` the trial ends at the verdict. Without a push: not fallen, at rest at
-    the end.
+    its end; one given a `duration` that ends sooner is judged at its end. With `stop_when_decided` the
+    trial ends at the verdict. Without a push: not fallen, at rest at the end.
     """
 
     MAX_RECOVERY_STEPS = 3
@@ -321,7 +321,9 @@ class TrialRun:
         if spec.push is None:
             recovered = (not self.fell) and final_speed < tasks.trial.rest_velocity
         else:
-            recovered = bool(self.verdict) and not self.fell
+            # a trial told to end before its window does is judged at its end
+            verdict = self.verdict if self.verdict is not None or self.fell else self._judge()
+            recovered = bool(verdict) and not self.fell
         arrays = self.log.arrays() if (self.metrics or self.keep_log) else {}
         metrics: dict[str, object] = {}
         if self.metrics:
