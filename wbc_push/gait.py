@@ -281,10 +281,6 @@ class GaitPlayer:
                     end = end + r * move
             pos, vel, acc = swing_trajectory(start, end, self.swing_height, phase.duration, tr - phase.start)
         stance = ("left", "right") if finished else phase.stance
-        if not (shifted and self.shift is not None):
-            return GaitReference(p.com[k].copy(), p.com_velocity[k].copy(), p.com_acceleration[k].copy(),
-                                 p.zmp[k].copy(), p.zmp_rate[k].copy(), stance, swing, pos, vel, acc, steps_done,
-                                 finished)
         return GaitReference(p.com[k] + r * delta, p.com_velocity[k] + dr * delta,
                              p.com_acceleration[k] + ddr * delta, p.zmp[k] + r * delta, p.zmp_rate[k] + dr * delta,
                              stance, swing, pos, vel, acc, steps_done, finished)

@@ -189,8 +189,8 @@ class Simulation:
     def floor_contacts(self) -> tuple[np.ndarray, np.ndarray, bool]:
         """Contact points and world forces between floor and robot; and whether a non-foot body touches."""
         m, d = self.model, self.data
-        rows, robot_geoms = self._floor_contact_rows()
-        other = not bool(self._is_foot_body[m.geom_bodyid[robot_geoms]].all())
+        rows, _ = self._floor_contact_rows()
+        other = self.non_foot_on_floor()
         wrenches = np.zeros((rows.size, 6))
         for k, i in enumerate(rows.tolist()):
             mujoco.mj_contactForce(m, d, i, wrenches[k])   # in the contact frame: normal first
