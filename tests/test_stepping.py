@@ -55,6 +55,20 @@ def test_step_limits_respected_and_no_crossing():
     assert limit_step(np.array([0.1, 0.5]), stance, +1.0, limits) == pytest.approx([0.1, 0.25])
 
 
+def test_long_steps_may_land_closer_in_line_with_the_stance_foot():
+    limits = StepLimits(max_length=0.4, min_width=0.16, max_width=0.45, long_min_width=0.08, wide_until=0.17,
+                        long_from=0.25)
+    stance = np.array([0.0, 0.12])  # left foot; the right one swings (-1)
+    # side by side the feet keep the full minimum; a long step lands up to 8 cm beside the stance foot
+    assert limit_step(np.array([0.1, 0.1]), stance, -1.0, limits) == pytest.approx([0.1, -0.04])
+    assert limit_step(np.array([0.35, 0.1]), stance, -1.0, limits) == pytest.approx([0.35, 0.04])
+    assert limit_step(np.array([-0.3, 0.1]), stance, -1.0, limits) == pytest.approx([-0.3, 0.04])
+    # linear in between, and never across the stance foot
+    assert limits.lateral_minimum(0.21) == pytest.approx(0.12)
+    assert limit_step(np.array([0.35, 0.3]), stance, -1.0, limits)[1] == pytest.approx(0.04)
+    assert StepLimits(0.4, 0.16, 0.45).lateral_minimum(0.4) == 0.16
+
+
 def test_several_steps_when_one_is_not_enough():
     z0 = 0.66
     omega = math.sqrt(G / z0)

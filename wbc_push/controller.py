@@ -227,7 +227,8 @@ class PushRecoveryController:
         self._heading = heading
         offsets = {f.name: (heading @ np.array([*f.sole_polygon.mean(axis=0), 0.0]))[:2] for f in self.robot.feet}
         st = self.tasks.stepping
-        limits = StepLimits(self.robot.max_step_length, st.min_width, st.max_width)
+        limits = StepLimits(self.robot.max_step_length, st.min_width, st.max_width, st.long_step_min_width,
+                            st.wide_until, st.long_step_from)
         self.step_controller = StepController(self.omega, limits, st.step_time, offsets)
         self.qp.torso.set_target(heading)
         self.qp.pelvis.set_target(heading)

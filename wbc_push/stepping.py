@@ -43,11 +43,26 @@ def delay_aware_target(xi: np.ndarray, support: np.ndarray, omega: float, time_r
 
 @dataclass(frozen=True)
 class StepLimits:
-    """Reachable footholds relative to the stance foot, in the stance foot's heading frame."""
+    """Reachable footholds relative to the stance foot, in the stance foot's heading frame.
+
+    The lateral minimum keeps the feet apart where they are side by side: `min_width` up to a fore-aft
+    distance |Δx| of `wide_until`, falling linearly to `long_min_width` at `long_from` and beyond (feet that
+    far apart along the heading pass each other, and a long step lands under the COG, not beside it).
+    """
 
     max_length: float        # |Δx|
-    min_width: float         # lateral distance to the stance foot, toward the swing side
+    min_width: float         # lateral distance to the stance foot, toward the swing side (feet side by side)
     max_width: float
+    long_min_width: float | None = None   # the lateral minimum for long steps (None: min_width throughout)
+    wide_until: float = 0.0
+    long_from: float = 0.0
+
+    def lateral_minimum(self, dx: float) -> float:
+        """The lateral minimum for a foothold |dx| ahead of or behind the stance foot."""
+        if self.long_min_width is None or abs(dx) <= self.wide_until:
+            return self.min_width
+        share = min((abs(dx) - self.wide_until) / max(self.long_from - self.wide_until, 1e-9), 1.0)
+        return self.min_width + share * (self.long_min_width - self.min_width)
 
 
 def limit_step(target: np.ndarray, stance: np.ndarray, swing_side: float, limits: StepLimits) -> np.ndarray:
@@ -57,7 +72,7 @@ def limit_step(target: np.ndarray, stance: np.ndarray, swing_side: float, limits
     """
     dx = float(np.clip(target[0] - stance[0], -limits.max_length, limits.max_length))
     lateral = swing_side * (target[1] - stance[1])
-    lateral = float(np.clip(lateral, limits.min_width, limits.max_width))
+    lateral = float(np.clip(lateral, limits.lateral_minimum(dx), limits.max_width))
     return np.array([stance[0] + dx, stance[1] + swing_side * lateral])
 
 

@@ -134,6 +134,9 @@ class SteppingConfig:
     support_margin: float         # a step starts when the capture point leaves the support shrunk by this
     min_width: float              # lateral band of the landing point from the stance foot (no crossing)
     max_width: float
+    long_step_min_width: float    # the band's lower end for long steps (feet that pass each other)
+    wide_until: float             # fore-aft distance up to which min_width holds
+    long_step_from: float         # fore-aft distance from which long_step_min_width holds (linear between)
     rest_time: float              # after a capture step, at rest this long before walking resumes
     trigger_time: float           # the capture point must stay outside this long before a step starts
     retarget_until: float         # the landing point follows the capture point until this share of the swing
@@ -326,6 +329,9 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         support_margin=st.number("support_margin_m", low=-0.2, high=0.2),
         min_width=st.number("min_width_m", low=0.05, high=1.0),
         max_width=st.number("max_width_m", low=0.05, high=1.5),
+        long_step_min_width=st.number("long_step_min_width_m", low=0.0, high=1.0),
+        wide_until=st.number("wide_until_m", low=0.0, high=1.0),
+        long_step_from=st.number("long_step_from_m", low=0.0, high=1.5),
         rest_time=st.number("rest_time_s", low=0.0, high=20.0),
         trigger_time=st.number("trigger_time_s", low=0.0, high=1.0),
         retarget_until=st.number("retarget_until", low=0.0, high=1.0),
@@ -338,4 +344,10 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
     if not stepping.min_width < stepping.max_width:
         raise ConfigError(path, "stepping.max_width_m", f"a number above min_width_m ({stepping.min_width})",
                           stepping.max_width)
+    if not stepping.long_step_min_width <= stepping.min_width:
+        raise ConfigError(path, "stepping.long_step_min_width_m",
+                          f"a number at most min_width_m ({stepping.min_width})", stepping.long_step_min_width)
+    if not stepping.wide_until < stepping.long_step_from:
+        raise ConfigError(path, "stepping.long_step_from_m", f"a number above wide_until_m ({stepping.wide_until})",
+                          stepping.long_step_from)
     return TaskConfig(path, wbc, sim, trial, estimation, push_monitor, regulator, gait, stepping)
