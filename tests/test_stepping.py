@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from wbc_push.stepping import (
+    StepController,
     StepLimits,
     capture_step,
     delay_aware_target,
@@ -67,6 +68,26 @@ def test_long_steps_may_land_closer_in_line_with_the_stance_foot():
     assert limits.lateral_minimum(0.21) == pytest.approx(0.12)
     assert limit_step(np.array([0.35, 0.3]), stance, -1.0, limits)[1] == pytest.approx(0.04)
     assert StepLimits(0.4, 0.16, 0.45).lateral_minimum(0.4) == 0.16
+
+
+def test_lateral_only_retarget_keeps_the_landing_x():
+    omega = math.sqrt(G / 0.66)
+    offsets = {"left": np.array([0.035, 0.0]), "right": np.array([0.035, 0.0])}
+    sc = StepController(omega, StepLimits(0.4, 0.16, 0.45, 0.08, 0.17, 0.25), 0.35, offsets)
+    soles = {"left": np.array([0.0, 0.12, 0.0]), "right": np.array([0.0, -0.12, 0.0])}
+    step = sc.plan(0.0, np.array([0.0, 0.0, 0.66]), np.array([0.5, 0.0, 0.0]), soles, swing="right")
+    # later in the swing the COG drifts toward the stance side: the landing point follows it sideways
+    com, velocity = np.array([0.1, 0.05, 0.66]), np.array([0.5, 0.1, 0.0])
+    full = sc.retarget(step, 0.3, com, velocity, soles["left"])
+    lateral = sc.retarget(step, 0.3, com, velocity, soles["left"], lateral_only=True)
+    assert lateral.target_centre[0] == pytest.approx(step.target_centre[0])
+    assert lateral.target[0] == pytest.approx(step.target[0])
+    assert lateral.target_centre[1] > step.target_centre[1] + 0.01
+    # still within the lateral band for the kept fore-aft distance
+    stance_centre = soles["left"][:2] + offsets["left"]
+    dx = lateral.target_centre[0] - stance_centre[0]
+    assert stance_centre[1] - lateral.target_centre[1] >= sc.limits.lateral_minimum(dx) - 1e-9
+    assert full.target_centre[0] != pytest.approx(step.target_centre[0])
 
 
 def test_several_steps_when_one_is_not_enough():

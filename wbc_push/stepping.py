@@ -141,19 +141,23 @@ class StepController:
         return bool(np.any(normals @ xi > offsets))
 
     def retarget(self, step: CaptureStep, t: float, com: np.ndarray, com_velocity: np.ndarray,
-                 stance_sole: np.ndarray) -> CaptureStep:
+                 stance_sole: np.ndarray, lateral_only: bool = False) -> CaptureStep:
         """The same step with its landing point recomputed from the state now and the swing time left
-        (a push still acting when the step started keeps moving the capture point)."""
+        (a push still acting when the step started keeps moving the capture point); `lateral_only` keeps
+        the landing point's x and moves only its y."""
         stance_centre = stance_sole[:2] + self.sole_offsets[step.stance]
         landing, end = self._landing(self.capture_point(com, com_velocity), stance_centre, step.swing,
-                                     step.start_time + step.duration - t)
+                                     step.start_time + step.duration - t,
+                                     keep_x=float(step.target_centre[0]) if lateral_only else None)
         return dataclasses.replace(step, target=end, target_centre=landing)
 
-    def _landing(self, xi: np.ndarray, stance_centre: np.ndarray, swing: str,
-                 time_left: float) -> tuple[np.ndarray, np.ndarray]:
-        """Landing sole centre (x, y): the delay-aware target clamped to the limits; and the swing sole frame's
-        end point (x, y, 0) that puts the centre there."""
+    def _landing(self, xi: np.ndarray, stance_centre: np.ndarray, swing: str, time_left: float,
+                 keep_x: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Landing sole centre (x, y): the delay-aware target (with x = `keep_x` if given) clamped to the
+        limits; and the swing sole frame's end point (x, y, 0) that puts the centre there."""
         target = delay_aware_target(xi, stance_centre, self.omega, time_left)
+        if keep_x is not None:
+            target = np.array([keep_x, target[1]])
         landing = limit_step(target, stance_centre, 1.0 if swing == "left" else -1.0, self.limits)
         offset = self.sole_offsets[swing]
         return landing, np.array([landing[0] - offset[0], landing[1] - offset[1], 0.0])

@@ -140,6 +140,7 @@ class SteppingConfig:
     rest_time: float              # after a capture step, at rest this long before walking resumes
     trigger_time: float           # the capture point must stay outside this long before a step starts
     retarget_until: float         # the landing point follows the capture point until this share of the swing
+    walking_lateral_retarget_until: float   # ... sideways, for a step replacing a walking swing
     resume_walking: bool          # after a capture step and a rest, walk the steps that were left
     cooldown: float               # no new standing capture step this soon after a landing
     replan_tolerance: float       # walking: a push is left to the planned step if its capture lands this close
@@ -335,6 +336,7 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         rest_time=st.number("rest_time_s", low=0.0, high=20.0),
         trigger_time=st.number("trigger_time_s", low=0.0, high=1.0),
         retarget_until=st.number("retarget_until", low=0.0, high=1.0),
+        walking_lateral_retarget_until=st.number("walking_lateral_retarget_until", low=0.0, high=1.0),
         resume_walking=st.boolean("resume_walking"),
         cooldown=st.number("cooldown_s", low=0.0, high=5.0),
         replan_tolerance=st.number("replan_tolerance_m", low=0.0, high=1.0),
