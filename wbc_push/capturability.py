@@ -21,20 +21,21 @@ def lipm_omega(cog_height: float, gravity: float = GRAVITY) -> float:
 
 def convex_hull(points: np.ndarray) -> np.ndarray:
     """Counter-clockwise convex hull of 2-D points (Andrew's monotone chain)."""
-    pts = np.unique(np.asarray(points, float), axis=0)
+    # plain floats: the controller calls this with a handful of points, where numpy scalars cost far more
+    pts = sorted(set(map(tuple, np.asarray(points, float).reshape(-1, 2).tolist())))
     if len(pts) < 3:
-        return pts
+        return np.array(pts, float).reshape(-1, 2)
 
-    def cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-        return float((a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]))
+    def cross(o: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
 
-    lower: list[np.ndarray] = []
+    lower: list[tuple[float, float]] = []
     for p in pts:
         while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
             lower.pop()
         lower.append(p)
-    upper: list[np.ndarray] = []
-    for p in pts[::-1]:
+    upper: list[tuple[float, float]] = []
+    for p in reversed(pts):
         while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
             upper.pop()
         upper.append(p)

@@ -406,14 +406,10 @@ class PushRecoveryController:
         key = (self.planned_stance, *(origin.tobytes() for origin in origins.values()))
         if key == self._support_key:
             return self._support_hull
-        points = []
-        for foot in self.robot.feet:
-            origin = origins.get(foot.name)
-            if origin is None:
-                continue
-            for x, y in foot.sole_polygon:
-                points.append(origin[:2] + (self._heading @ np.array([x, y, 0.0]))[:2])
-        hull = convex_hull(np.array(points))
+        heading = self._heading[:2, :2]
+        points = [origins[foot.name][:2] + foot.sole_polygon @ heading.T
+                  for foot in self.robot.feet if foot.name in origins]
+        hull = convex_hull(np.vstack(points))
         self._support_key = key
         self._support_hull = polygon_halfplanes(hull, self.tasks.stepping.support_margin)
         return self._support_hull
