@@ -90,6 +90,25 @@ def test_lateral_only_retarget_keeps_the_landing_x():
     assert full.target_centre[0] != pytest.approx(step.target_centre[0])
 
 
+def test_the_swing_foot_is_the_one_whose_step_captures():
+    """Wide stance, the COG over the left foot, ξ a little behind the support and left of the middle: the
+    side rule alone lifts the left foot (ξ_td about the right foot is out of reach, 0.4 m beyond the widest
+    step); the right foot's step lands where ξ_td is."""
+    omega = math.sqrt(G / 0.66)
+    limits = StepLimits(0.4, 0.16, 0.45, 0.08, 0.17, 0.25)
+    centres = {"left": np.array([0.67, 0.313]), "right": np.array([0.565, -0.116])}
+    xi = np.array([0.531, 0.15])
+    choosing = StepController(omega, limits, 0.35, {}, swing_choice_margin=0.02)
+    assert choosing.capture_error(xi, centres, "left", 0.35) > 0.3
+    assert choosing.capture_error(xi, centres, "right", 0.35) < choosing.capture_error(xi, centres, "left", 0.35)
+    assert choosing.choose_swing(xi, centres, 0.35) == "right"
+    # without the capture test (infinite margin): the foot on the side ξ is heading to
+    assert StepController(omega, limits, 0.35, {}).choose_swing(xi, centres, 0.35) == "left"
+    # a push straight to the left from a symmetric stance: the left foot steps out either way
+    symmetric = {"left": np.array([0.0, 0.12]), "right": np.array([0.0, -0.12])}
+    assert choosing.choose_swing(np.array([0.0, 0.2]), symmetric, 0.35) == "left"
+
+
 def test_several_steps_when_one_is_not_enough():
     z0 = 0.66
     omega = math.sqrt(G / z0)

@@ -229,7 +229,7 @@ class PushRecoveryController:
         st = self.tasks.stepping
         limits = StepLimits(self.robot.max_step_length, st.min_width, st.max_width, st.long_step_min_width,
                             st.wide_until, st.long_step_from)
-        self.step_controller = StepController(self.omega, limits, st.step_time, offsets)
+        self.step_controller = StepController(self.omega, limits, st.step_time, offsets, st.swing_choice_margin)
         self.qp.torso.set_target(heading)
         self.qp.pelvis.set_target(heading)
         self.qp.angular_momentum.set_target(np.zeros(3))

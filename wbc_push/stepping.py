@@ -11,7 +11,8 @@ T_remaining, during which the DCM keeps diverging from the current support point
     ξ_td = p + (ξ − p) e^{ω T_remaining}           (the delay-aware target)
 
 Step targets are limited by the robot file's maximum step length and a lateral band that keeps the feet
-from crossing; when one step cannot reach ξ_td, more steps follow (`plan_capture_steps`).
+from crossing (narrower for a long step, whose feet pass each other: it may land in line with the COG);
+when one step cannot reach ξ_td, more steps follow (`plan_capture_steps`).
 """
 
 from __future__ import annotations
@@ -128,9 +129,45 @@ class StepController:
     to the step limits."""
 
     def __init__(self, omega: float, limits: StepLimits, step_time: float,
-                 sole_offsets: dict[str, np.ndarray]) -> None:
+                 sole_offsets: dict[str, np.ndarray], swing_choice_margin: float = math.inf) -> None:
         self.omega, self.limits, self.step_time = omega, limits, step_time
         self.sole_offsets = sole_offsets
+        self.swing_choice_margin = swing_choice_margin
+
+    def _step_toward(self, xi: np.ndarray, centres: dict[str, np.ndarray], swing: str,
+                     duration: float) -> tuple[float, bool]:
+        """For a step with `swing`: how far the step limits move the delay-aware target about the other
+        foot (0: the step captures the LIPM), and whether reaching it would cross the legs (the target lies
+        on the stance foot's other side, inside the lateral minimum: no step of this foot moves toward it)."""
+        stance = "right" if swing == "left" else "left"
+        side = 1.0 if swing == "left" else -1.0
+        target = delay_aware_target(xi, centres[stance], self.omega, duration)
+        landing = limit_step(target, centres[stance], side, self.limits)
+        offset = target - centres[stance]
+        crossing = side * float(offset[1]) < self.limits.lateral_minimum(float(offset[0]))
+        return float(np.linalg.norm(target - landing)), crossing
+
+    def capture_error(self, xi: np.ndarray, centres: dict[str, np.ndarray], swing: str, duration: float) -> float:
+        """How far the landing point of a step with `swing` falls short of ξ_td (0: it captures the LIPM)."""
+        return self._step_toward(xi, centres, swing, duration)[0]
+
+    def choose_swing(self, xi: np.ndarray, centres: dict[str, np.ndarray], duration: float) -> str:
+        """The swing foot for a capture step from double support. A foot whose step toward ξ_td would cross
+        the legs is not lifted when the other's would not; between two that both can step toward it, the
+        one whose step falls short of ξ_td by more than `swing_choice_margin` less (lifting the foot the COG
+        stands over leaves the other far from ξ_td). Otherwise: the foot on the side ξ is heading to, or
+        the one farther from ξ."""
+        steps = {f: self._step_toward(xi, centres, f, duration) for f in ("left", "right")}
+        open_feet = [f for f, (_, crossing) in steps.items() if not crossing]
+        if len(open_feet) == 1:
+            return open_feet[0]
+        if len(open_feet) == 2 and abs(steps["left"][0] - steps["right"][0]) > self.swing_choice_margin:
+            return min(open_feet, key=lambda f: steps[f][0])
+        mid = 0.5 * (centres["left"] + centres["right"])
+        lateral = xi[1] - mid[1]
+        if abs(lateral) > 0.5 * abs(xi[0] - mid[0]):
+            return "left" if lateral > 0 else "right"
+        return max(centres, key=lambda f: float(np.linalg.norm(centres[f] - xi)))
 
     def capture_point(self, com: np.ndarray, com_velocity: np.ndarray) -> np.ndarray:
         return com[:2] + com_velocity[:2] / self.omega
@@ -166,19 +203,14 @@ class StepController:
              swing: str | None = None, reason: str = "capture point outside the support",
              planned_centre: np.ndarray | None = None, duration: float | None = None) -> CaptureStep:
         """A capture step now; `swing` forces the swing foot (a foot already in the air), else the foot
-        on the side the capture point is heading to, or the one farther from it. `duration`: the swing
-        time (default the configured step time; a swing already under way keeps what it has left)."""
+        whose step captures ξ_td best (see `choose_swing`). `duration`: the swing time (default the
+        configured step time; a swing already under way keeps what it has left)."""
         xi = self.capture_point(com, com_velocity)
         centres = {f: soles[f][:2] + self.sole_offsets[f] for f in soles}
-        if swing is None:
-            mid = 0.5 * (centres["left"] + centres["right"])
-            lateral = xi[1] - mid[1]
-            if abs(lateral) > 0.5 * abs(xi[0] - mid[0]):
-                swing = "left" if lateral > 0 else "right"
-            else:
-                swing = max(centres, key=lambda f: float(np.linalg.norm(centres[f] - xi)))
-        stance = "right" if swing == "left" else "left"
         duration = self.step_time if duration is None else duration
+        if swing is None:
+            swing = self.choose_swing(xi, centres, duration)
+        stance = "right" if swing == "left" else "left"
         landing, end = self._landing(xi, centres[stance], swing, duration)
         return CaptureStep(swing, stance, t, duration, soles[swing].copy(), end, landing, reason,
                            None if planned_centre is None else np.asarray(planned_centre, float)[:2].copy())

@@ -143,6 +143,7 @@ class SteppingConfig:
     walking_lateral_retarget_until: float   # ... sideways, for a step replacing a walking swing
     resume_walking: bool          # after a capture step and a rest, walk the steps that were left
     cooldown: float               # no new standing capture step this soon after a landing
+    swing_choice_margin: float    # standing capture steps swing the foot that captures better by more than this
     replan_tolerance: float       # walking: a push is left to the planned step if its capture lands this close
     min_swing_time: float         # walking: a capture step replacing a swing under way takes at least this
     extension_window: float       # walking: a push the stance foot takes moves the next footstep by the capture
@@ -339,6 +340,7 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         walking_lateral_retarget_until=st.number("walking_lateral_retarget_until", low=0.0, high=1.0),
         resume_walking=st.boolean("resume_walking"),
         cooldown=st.number("cooldown_s", low=0.0, high=5.0),
+        swing_choice_margin=st.number("swing_choice_margin_m", low=0.0, high=10.0),
         replan_tolerance=st.number("replan_tolerance_m", low=0.0, high=1.0),
         min_swing_time=st.number("min_swing_time_s", low=0.05, high=5.0),
         extension_window=st.number("extension_window_s", low=0.0, high=5.0),
