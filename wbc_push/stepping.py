@@ -183,18 +183,16 @@ class StepController:
         (a push still acting when the step started keeps moving the capture point); `lateral_only` keeps
         the landing point's x and moves only its y."""
         stance_centre = stance_sole[:2] + self.sole_offsets[step.stance]
-        landing, end = self._landing(self.capture_point(com, com_velocity), stance_centre, step.swing,
-                                     step.start_time + step.duration - t,
-                                     keep_x=float(step.target_centre[0]) if lateral_only else None)
+        target = delay_aware_target(self.capture_point(com, com_velocity), stance_centre, self.omega,
+                                    step.start_time + step.duration - t)
+        if lateral_only:
+            target = np.array([step.target_centre[0], target[1]])
+        landing, end = self._landing(target, stance_centre, step.swing)
         return dataclasses.replace(step, target=end, target_centre=landing)
 
-    def _landing(self, xi: np.ndarray, stance_centre: np.ndarray, swing: str, time_left: float,
-                 keep_x: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Landing sole centre (x, y): the delay-aware target (with x = `keep_x` if given) clamped to the
-        limits; and the swing sole frame's end point (x, y, 0) that puts the centre there."""
-        target = delay_aware_target(xi, stance_centre, self.omega, time_left)
-        if keep_x is not None:
-            target = np.array([keep_x, target[1]])
+    def _landing(self, target: np.ndarray, stance_centre: np.ndarray, swing: str) -> tuple[np.ndarray, np.ndarray]:
+        """Landing sole centre (x, y): the target (x, y) clamped to the limits; and the swing sole frame's end
+        point (x, y, 0) that puts the centre there."""
         landing = limit_step(target, stance_centre, 1.0 if swing == "left" else -1.0, self.limits)
         offset = self.sole_offsets[swing]
         return landing, np.array([landing[0] - offset[0], landing[1] - offset[1], 0.0])
@@ -211,6 +209,7 @@ class StepController:
         if swing is None:
             swing = self.choose_swing(xi, centres, duration)
         stance = "right" if swing == "left" else "left"
-        landing, end = self._landing(xi, centres[stance], swing, duration)
+        landing, end = self._landing(delay_aware_target(xi, centres[stance], self.omega, duration), centres[stance],
+                                     swing)
         return CaptureStep(swing, stance, t, duration, soles[swing].copy(), end, landing, reason,
                            None if planned_centre is None else np.asarray(planned_centre, float)[:2].copy())
