@@ -207,3 +207,27 @@ def test_a_foot_that_slid_under_load_is_re_anchored_from_the_other(g1, tasks):
     kept = small.update(state)
     assert kept.sole_positions["left"][1] == pytest.approx(truth.sole_positions["left"][1]
                                                            + 0.5 * tasks.estimation.slip_tolerance, abs=1e-6)
+
+
+def test_a_foot_the_controller_lifts_does_not_anchor_the_base(g1, tasks):
+    """The right leg swings forward while its torques still read load (the foot peeling off, noisy sensing):
+    told that the controller lifts it, the estimator keeps the base on the left foot; not told, the base
+    follows the moving sole frame by ~0.1 m."""
+    import copy
+    import dataclasses
+
+    sim, ctrl = _standing_closed_loop(g1, tasks)
+    state = sim.read_state()
+    standing = copy.deepcopy(ctrl.estimator).update(state)
+    q = state.q.copy()
+    q[g1.joint_names.index("right_hip_pitch_joint")] -= 0.3
+    q[g1.joint_names.index("right_knee_joint")] += 0.3
+    later = dataclasses.replace(state, q=q, t=state.t + 0.002)
+    shifts = {}
+    for lifting in (("right",), ()):
+        estimator = copy.deepcopy(ctrl.estimator)
+        estimator.update(state, lifting=lifting)          # the tick the controller starts lifting it
+        est = estimator.update(later, lifting=lifting)
+        shifts[lifting] = float(np.linalg.norm(est.q[:3] - standing.q[:3]))
+    assert shifts[("right",)] < 1e-3
+    assert shifts[()] > 0.05

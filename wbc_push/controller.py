@@ -267,7 +267,8 @@ class PushRecoveryController:
         self._last_t = state.t
 
         try:
-            est = self.estimator.update(state, self._zmp_rate_reference)
+            lifting = tuple(f.name for f in self.robot.feet if f.name not in self.planned_stance)
+            est = self.estimator.update(state, self._zmp_rate_reference, lifting)
         except ValueError as exc:
             self.stats.invalid_inputs += 1
             return self._safe(state, f"invalid sensor data: {exc}")

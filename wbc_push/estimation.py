@@ -3,8 +3,9 @@
 `StateEstimator` runs once per tick:
 1. floating-base orientation and angular velocity from the IMU;
 2. base position and linear velocity from leg kinematics, anchored at the feet in contact (weighted by
-   their load; a tilted foot does not anchor while the other is flat; a foot that slides is re-anchored
-   from the other when the anchors stop agreeing with the legs' sole-to-sole vector);
+   their load; a tilted foot does not anchor while the other is flat; a foot the controller is lifting
+   does not anchor even while its torques still read load; a foot that slides is re-anchored from the
+   other when the anchors stop agreeing with the legs' sole-to-sole vector);
 3. the model terms (Pinocchio) at that state, shared with the whole-body QP;
 4. foot wrenches: from ankle F/T sensors when the robot has them, otherwise estimated from the measured
    joint torques through the contact Jacobians and the model's dynamics (`JointTorqueWrenchObserver`);
@@ -314,8 +315,11 @@ class StateEstimator:
             raise ValueError(f"IMU quaternion {imu_quat} is not a rotation")
         return quat_wxyz_to_matrix((w, x, y, z)), (x / norm, y / norm, z / norm, w / norm)
 
-    def update(self, state: RobotState, zmp_rate_reference: np.ndarray | None = None) -> EstimatedState:
-        """One tick. `zmp_rate_reference`: the planned ZMP velocity (the filter's virtual input), default 0."""
+    def update(self, state: RobotState, zmp_rate_reference: np.ndarray | None = None,
+               lifting: tuple[str, ...] = ()) -> EstimatedState:
+        """One tick. `zmp_rate_reference`: the planned ZMP velocity (the filter's virtual input), default 0.
+        `lifting`: feet the controller is lifting (its planned swing feet): they do not anchor the leg
+        kinematics while their wrenches still feel them on the floor (a foot peeling off moves with its leg)."""
         R, quat_xyzw = self._base_rotation(state.imu_quat)
         model, data = self.model, self.data
         q = np.empty(model.nq)
@@ -385,6 +389,7 @@ class StateEstimator:
         total = sum(loads)
         self._load_share = [load / total for load in loads] if total > 1e-6 else [1.0 / len(loads)] * len(loads)
         stance = self.contacts.update(dict(zip(self.feet, normal_forces, strict=True)))
+        stance = tuple(f for f in stance if f not in lifting) or stance
         if stance:
             for i, f in enumerate(self.feet):
                 if f in stance and f not in self.stance:
