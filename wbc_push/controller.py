@@ -267,6 +267,7 @@ class PushRecoveryController:
         self._last_t = state.t
 
         try:
+            # the swing feet of the plan the last tick made (this tick's plan follows from the estimate)
             lifting = tuple(f.name for f in self.robot.feet if f.name not in self.planned_stance)
             est = self.estimator.update(state, self._zmp_rate_reference, lifting)
         except ValueError as exc:
