@@ -469,16 +469,16 @@ class PushRecoveryController:
         if self.capture is None and self.gait is not None and sc is not None:
             self._extend_walk(est, push, sc)
         step = self.capture
-        st = self.tasks.stepping
-        # A step that replaces a walking swing follows the capture point sideways for longer: the gait's
-        # sway moves it fast, and a long step lands in line with the COG.
-        lateral_until = st.walking_lateral_retarget_until if step is not None and step.planned_centre is not None \
-            else st.retarget_until
-        if step is not None and est.t - step.start_time < max(st.retarget_until, lateral_until) * step.duration:
-            lateral_only = est.t - step.start_time >= st.retarget_until * step.duration
-            step = self.capture = sc.retarget(step, est.t, est.com, est.com_velocity, soles[step.stance],
-                                              lateral_only=lateral_only)
-            self.capture_steps[-1] = step
+        if step is not None:
+            st = self.tasks.stepping
+            elapsed = est.t - step.start_time
+            # A step that replaces a walking swing follows the capture point sideways for longer: the gait's
+            # sway moves it fast, and a long step lands in line with the COG.
+            lateral_until = st.walking_lateral_retarget_until if step.planned_centre is not None else st.retarget_until
+            if elapsed < max(st.retarget_until, lateral_until) * step.duration:
+                step = self.capture = sc.retarget(step, est.t, est.com, est.com_velocity, soles[step.stance],
+                                                  lateral_only=elapsed >= st.retarget_until * step.duration)
+                self.capture_steps[-1] = step
         if step is not None:
             tau = est.t - step.start_time
             stance_centre = soles[step.stance][:2] + sc.sole_offsets[step.stance]
