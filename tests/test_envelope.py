@@ -17,6 +17,7 @@ from wbc_push.envelope import (
     make_cells,
     read_envelope_csv,
     run_envelope,
+    search_below,
     seeds_minimum_threshold,
 )
 
@@ -61,6 +62,18 @@ def test_seed_minimum_matches_one_bisection_per_seed_with_fewer_trials(per_seed)
     assert trials == len(calls)
     separate = sum(bisect_threshold(lambda x, t=t: x <= t, 0.0, 1.2, 0.01).trials for t in per_seed)
     assert trials < separate
+
+
+@pytest.mark.parametrize("threshold", [0.0, 0.004, 0.2, 0.495, 0.4999])
+def test_search_below_finds_a_threshold_under_a_known_failure(threshold):
+    tried = []
+    found = search_below(lambda x: tried.append(x) or x <= threshold, 0.0, 0.5, 0.01)
+    assert 0.5 not in tried and found.threshold <= threshold < found.first_failure
+    assert found.first_failure - found.threshold == pytest.approx(0.01) or found.first_failure - found.threshold < 0.01
+    assert found.trials == len(tried)
+    if threshold >= 0.49:
+        assert found.trials == 1                  # just below the failure: one probe
+    assert found.trials <= 2 * bisect_threshold(lambda x: x <= threshold, 0.0, 0.5, 0.01, high_fails=True).trials
 
 
 def test_bisection_with_a_high_known_to_fail_does_not_try_it():
@@ -181,3 +194,22 @@ def test_envelope_cli_on_the_g1(tmp_path, capsys):
 def test_envelope_cli_rejects_a_variant_that_cannot_walk(tmp_path, capsys):
     assert main(["envelope", "--gait", "walk", "--variants", "full,pd", "--out", str(tmp_path)]) == 2
     assert "pd" in capsys.readouterr().err
+
+
+def test_cells_of_one_group_share_the_run_up_to_the_push_with_the_same_rows(monkeypatch):
+    from wbc_push import envelope
+    from wbc_push.envelope import TrialCellEvaluator
+    from wbc_push.sim.trial import TrialRun
+
+    runs_to_push = []
+    original = TrialRun.run_until_push
+    monkeypatch.setattr(TrialRun, "run_until_push", lambda run: (runs_to_push.append(run), original(run))[1])
+    monkeypatch.setattr(envelope, "_pre_push_runs", {})
+    evaluate = TrialCellEvaluator(high=0.4, tolerance=0.4)   # one trial per cell: 0.4 m/s sideways
+    left = evaluate(Cell("full", "stand", 0.0, 90.0))
+    right = evaluate(Cell("full", "stand", 0.0, 270.0))
+    assert len(runs_to_push) == 1                          # the second cell forked the first one's run
+    monkeypatch.setattr(envelope, "_pre_push_runs", {})
+    assert evaluate(Cell("full", "stand", 0.0, 270.0)) == right   # as from a fresh run
+    assert len(runs_to_push) == 2
+    assert left["direction_deg"] == 90.0 and right["direction_deg"] == 270.0 and right["trials"] == 1

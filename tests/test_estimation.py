@@ -167,6 +167,28 @@ def test_kalman_switches_to_steady_state_without_changing_the_estimates():
     assert max(full_steady_never) < 1e-6
 
 
+def test_kalman_steady_state_step_is_filterpys_steady_state_predict_and_update():
+    import copy
+
+    period, z0 = 0.002, 0.66
+    truth = _simulate_lipm(period, z0, 1500)
+    rng = np.random.default_rng(7)
+    kf = CogKalmanFilter(period, z0, np.diag([1e-9, 1e-6, 1e-4]), np.diag([0.004, 0.01, 0.2]) ** 2)
+    reference = None
+    for i, (x, _, p, xdd) in enumerate(truth):
+        z = (x + rng.normal(0, 0.004, 2), p + rng.normal(0, 0.01, 2), xdd + rng.normal(0, 0.2, 2))
+        u = np.array([0.01, -0.02]) * np.sin(0.01 * i)
+        if kf.steady and reference is None:
+            reference = copy.deepcopy(kf.kf)       # filterpy's own filter from the switch on
+        if reference is not None:
+            reference.predict_steadystate(u=u.reshape(2, 1))
+            reference.update_steadystate(np.array([z[0][0], z[1][0], z[2][0], z[0][1], z[1][1], z[2][1]]))
+        estimate = kf.update(*z, u)
+        if reference is not None:
+            np.testing.assert_allclose(estimate, reference.x.reshape(2, 3), rtol=0.0, atol=1e-12)
+    assert reference is not None
+
+
 def test_a_tilted_foot_does_not_anchor_the_base_while_the_other_is_flat(g1, tasks):
     import copy
     import dataclasses

@@ -53,3 +53,18 @@ def test_a_push_trial_told_to_end_before_its_window_is_judged_at_its_end(g1, sho
     moving = run_trial(TrialSpec(push=PushRequest("pelvis", 0.0, 0.3, 0.1), duration=0.62), g1, short_window,
                        metrics=False)   # 20 ms after a big push the COG is anything but at rest
     assert not moving.fell and not moving.recovered
+
+
+def test_a_walking_trial_past_its_capture_step_budget_is_decided_at_once(g1, short_window):
+    run = TrialRun(TrialSpec(gait="walk", steps=2, push=PushRequest("pelvis", 0.0, 0.0, 0.1)), g1, short_window,
+                   metrics=False, stop_when_decided=True)
+    run.run_until_push()
+    run.tick()                                   # the push begins: the capture steps so far are counted
+    steps = run.controller.capture_steps
+    steps.extend([None] * TrialRun.MAX_RECOVERY_STEPS)
+    run.tick()
+    assert run.verdict is None and not run.done  # at the budget: still open
+    steps.append(None)
+    run.tick()
+    assert run.verdict is False and run.done and not run.fell
+    assert run.sim.time < run.window_end - 0.5

@@ -44,7 +44,7 @@ def bisect_threshold(succeeds: Callable[[float], bool], low: float, high: float,
         if succeeds(high):
             return BisectionResult(high, high, trials)
     ok, bad = low, high
-    while bad - ok > tolerance and trials < max_trials:
+    while bad - ok > tolerance * (1.0 + 1e-9) and trials < max_trials:   # (an interval of exactly it is done)
         mid = 0.5 * (ok + bad)
         trials += 1
         if succeeds(mid):
@@ -54,13 +54,34 @@ def bisect_threshold(succeeds: Callable[[float], bool], low: float, high: float,
     return BisectionResult(ok, bad, trials)
 
 
+def search_below(succeeds: Callable[[float], bool], low: float, high: float, tolerance: float
+                 ) -> BisectionResult:
+    """`bisect_threshold` on [low, high] with `high` known to fail, for a threshold expected just below it:
+    probes high − tolerance, high − 2·tolerance, high − 4·tolerance, ... until one succeeds (or the next
+    would reach `low`, assumed to succeed), then bisects between it and the lowest failure. One trial when
+    the threshold is within `tolerance` of `high`; about twice a bisection's when it is near `low`."""
+    if not low < high or tolerance <= 0:
+        raise ValueError(f"need low < high and tolerance > 0, got {low}, {high}, {tolerance}")
+    bad, step, trials = high, tolerance, 0
+    ok = low
+    while high - step > low:
+        trials += 1
+        if succeeds(high - step):
+            ok = high - step
+            break
+        bad, step = high - step, 2.0 * step
+    found = bisect_threshold(succeeds, ok, bad, tolerance, high_fails=True)
+    return BisectionResult(found.threshold, found.first_failure, trials + found.trials)
+
+
 def seeds_minimum_threshold(succeeds: Callable[[int, float], bool], seeds: Sequence[int], low: float, high: float,
                             tolerance: float) -> tuple[float, int]:
     """min over `seeds` of each seed's bisection threshold, with fewer trials than one bisection per seed.
 
     The first seed is bisected on [low, high]. Every further seed is tried at the running minimum m: a seed
     that succeeds there has its own threshold at or above m (monotone success), so the minimum stands; one
-    that fails is bisected on [low, m]. Returns (minimum, trials run).
+    that fails is searched on [low, m] from m down (`search_below`: seeds differ by sensor noise only, so
+    their thresholds are close). Returns (minimum, trials run).
     """
     minimum, trials = high, 0
     for i, seed in enumerate(seeds):
@@ -72,7 +93,7 @@ def seeds_minimum_threshold(succeeds: Callable[[int, float], bool], seeds: Seque
             trials += 1
             if succeeds(seed, minimum):
                 continue
-            found = bisect_threshold(lambda x, s=seed: succeeds(s, x), low, minimum, tolerance, high_fails=True)
+            found = search_below(lambda x, s=seed: succeeds(s, x), low, minimum, tolerance)
         minimum, trials = min(minimum, found.threshold), trials + found.trials
     return minimum, trials
 
@@ -151,7 +172,10 @@ class TrialCellEvaluator:
 
     Per seed the trial runs once up to the push; every ΔV tried then finishes a forked copy of that state
     (`TrialRun.finish_forked`), and stops at its recovery verdict (DESIGN's 5 s window). Seeds differ only
-    through the sensor noise (`noise`): without it every seed is the same trial."""
+    through the sensor noise (`noise`): without it every seed is the same trial. Up to the push a trial does
+    not depend on the push's direction, so a process keeps its runs stopped at the push (`PRE_PUSH_CACHE`
+    of them, the most recent groups) for the next cell of the same variant, gait and phase: cells come in
+    that order, and a forked copy leaves the run it was forked from untouched."""
 
     robot: str = "g1"
     tasks: str = "default"
@@ -168,16 +192,19 @@ class TrialCellEvaluator:
 
         robot, tasks = _load(self.robot, self.tasks)
         bounds: dict[str, float | None] = {}
-        runs: dict[int, TrialRun] = {}
 
         def recovered(seed: int, dv: float) -> bool:
-            run = runs.get(seed)
+            key = (self, cell.variant, cell.gait, cell.phase, seed)
+            run = _pre_push_runs.pop(key, None)
             if run is None:
                 spec = TrialSpec(robot=self.robot, tasks=self.tasks, variant=cell.variant, gait=cell.gait,
-                                 push=PushRequest(self.body, cell.direction_deg, 0.0, self.push_duration),
+                                 push=PushRequest(self.body, 0.0, 0.0, self.push_duration),
                                  seed=seed, phase=cell.phase, steps=self.steps, noise=self.noise)
-                run = runs[seed] = TrialRun(spec, robot, tasks, metrics=False, stop_when_decided=True)
+                run = TrialRun(spec, robot, tasks, metrics=False, stop_when_decided=True)
                 run.run_until_push()
+            _pre_push_runs[key] = run          # (re)inserted last: the most recently used
+            while len(_pre_push_runs) > PRE_PUSH_CACHE:
+                del _pre_push_runs[next(iter(_pre_push_runs))]
             result = run.finish_forked(PushRequest(self.body, cell.direction_deg, dv, self.push_duration))
             if not bounds:
                 # a robot that fell before the push began has no bounds at all: same as a bound of 0
@@ -186,6 +213,10 @@ class TrialCellEvaluator:
 
         dv_max, trials = seeds_minimum_threshold(recovered, self.seeds, 0.0, self.high, self.tolerance)
         return envelope_row(cell, dv_max, bounds, trials)
+
+
+PRE_PUSH_CACHE = 12          # trial runs kept stopped at their push, per process (4 groups of 3 seeds)
+_pre_push_runs: dict[tuple, object] = {}
 
 
 @functools.cache

@@ -174,10 +174,21 @@ class CogKalmanFilter:
         self.kf.R = np.kron(np.eye(2), sensor_cov)
         self.initialised = False
         self.steady = False
+        self._steady_step: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def reset(self) -> None:
         self.initialised = False
         self.steady = False
+        self._steady_step = None
+
+    def _converged(self) -> None:
+        """Switch to the steady-state recursion with the converged gain K: filterpy's `predict_steadystate`
+        then `update_steadystate` (x ← Fx + Bu, then x ← x + K(z − Hx)) folded into one affine step,
+        x ← (I − KH)F x + (I − KH)B u + K z."""
+        kf = self.kf
+        closed = np.eye(kf.dim_x) - kf.K @ kf.H
+        self._steady_step = (closed @ kf.F, closed @ kf.B, kf.K.copy())
+        self.steady = True
 
     def update(self, com_xy: np.ndarray, zmp_xy: np.ndarray, com_acc_xy: np.ndarray,
                zmp_rate_xy: np.ndarray) -> np.ndarray:
@@ -188,15 +199,18 @@ class CogKalmanFilter:
             self.kf.P = self.kf.R[[0, 0, 1, 3, 3, 4], [0, 0, 1, 3, 3, 4]] * np.eye(6)
             self.initialised = True
         elif self.steady:
-            self.kf.predict_steadystate(u=zmp_rate_xy.reshape(2, 1))
-            self.kf.update_steadystate(z)
+            transition, control, gain = self._steady_step
+            x = transition @ self.kf.x[:, 0] + control @ zmp_rate_xy + gain @ z
+            self.kf.x = x.reshape(6, 1)
+            return x.reshape(2, 3).copy()
         else:
             gain = self.kf.K.copy()
             self.kf.predict(u=zmp_rate_xy.reshape(2, 1))
             self.kf.update(z)
-            # The model is linear and time-invariant: once the gain has converged, filterpy's steady-state
-            # updates give the same estimates without recomputing covariances every tick.
-            self.steady = bool(np.max(np.abs(self.kf.K - gain)) < STEADY_GAIN_TOLERANCE * np.max(np.abs(self.kf.K)))
+            # The model is linear and time-invariant: once the gain has converged, the steady-state
+            # recursion gives the same estimates without recomputing covariances every tick.
+            if np.max(np.abs(self.kf.K - gain)) < STEADY_GAIN_TOLERANCE * np.max(np.abs(self.kf.K)):
+                self._converged()
         return self.kf.x.reshape(2, 3).copy()
 
 

@@ -159,8 +159,9 @@ class TrialRun:
     Recovered (DESIGN, "Trials and benchmarks"), judged when the recovery window after the push ends: not
     fallen, and back at rest (standing), or walking its pattern again or at rest after at most
     `MAX_RECOVERY_STEPS` capture steps (walking). A trial that runs past the window must also stay up to
-    its end; one given a `duration` that ends sooner is judged at its end. With `stop_when_decided` the
-    trial ends at the verdict. Without a push: not fallen, at rest at the end.
+    its end; one given a `duration` that ends sooner is judged at its end. A walking trial that has taken
+    more capture steps than that since the push is decided then: not recovered. With `stop_when_decided`
+    the trial ends at the verdict. Without a push: not fallen, at rest at the end.
     """
 
     MAX_RECOVERY_STEPS = 3
@@ -223,15 +224,17 @@ class TrialRun:
         return (self.fell or self.sim.time >= self.duration - 1e-9
                 or (self.stop_when_decided and self.verdict is not None))
 
+    def _capture_steps_since_push(self) -> int:
+        return len(getattr(self.controller, "capture_steps", [])) - (self._capture_steps_before_push or 0)
+
     def _judge(self) -> bool:
         """The recovery verdict at the window's end (see the class docstring)."""
         speed = self.sim.true_com_velocity()[:2]
         at_rest = math.hypot(speed[0], speed[1]) < self.tasks.trial.rest_velocity
         if not self.walking:
             return at_rest
-        steps = len(getattr(self.controller, "capture_steps", [])) - (self._capture_steps_before_push or 0)
         walking_again = bool(getattr(self.controller, "walking", False))
-        return steps <= self.MAX_RECOVERY_STEPS and (walking_again or at_rest)
+        return self._capture_steps_since_push() <= self.MAX_RECOVERY_STEPS and (walking_again or at_rest)
 
     def tick(self) -> None:
         sim, controller, spec, tasks = self.sim, self.controller, self.spec, self.tasks
@@ -260,6 +263,9 @@ class TrialRun:
         if spec.push is not None and self.verdict is None:
             if self.fell:
                 self.verdict = False
+            elif (self.walking and self._capture_steps_before_push is not None
+                  and self._capture_steps_since_push() > self.MAX_RECOVERY_STEPS):
+                self.verdict = False     # already decided: the window's verdict can only say the same
             elif sim.time >= self.window_end - 1e-9:
                 self.verdict = self._judge()
 
