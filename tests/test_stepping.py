@@ -141,3 +141,16 @@ def test_a_walking_back_push_lengthens_the_step(g1, tasks):
                        g1, tasks)
     assert not result.fell
     assert result.metrics["step_extension_m"] > 0.02
+
+
+def test_a_small_swing_side_push_late_in_a_walking_step_leaves_the_walk_to_the_pattern(g1, tasks):
+    # The pattern's own capture point runs ahead of its next footstep: compared with that footstep, a capture
+    # step from the pushed state looked 8 cm off for a push of 0.08 m/s and stopped the walk (then fell in
+    # the resumed walk). Compared with the capture step from the pattern's state, the push moves it ~4 cm.
+    from wbc_push.sim.trial import PushRequest, TrialRun, TrialSpec
+
+    run = TrialRun(TrialSpec(gait="walk", steps=4, phase=0.75, push=PushRequest("pelvis", 90.0, 0.08, 0.1)),
+                   g1, tasks, metrics=False)
+    result = run.finish()
+    assert result.recovered and not result.fell
+    assert run.controller.capture_steps == []

@@ -445,9 +445,15 @@ class PushRecoveryController:
                                reason=f"{push.push_class.value} push while walking",
                                planned_centre=phase.swing_to if phase.swing is not None else None,
                                duration=duration)
-                # A push the planned footstep already catches (the capture step would land close to it)
-                # does not interrupt the walk.
-                if step.extension is None or abs(step.extension) > self.tasks.stepping.replan_tolerance:
+                # A push the planned footstep already catches does not interrupt the walk: the capture step
+                # lands close to where the same step would land from the pattern's own COG state, as planned
+                # (the plan's capture point runs ahead of its footsteps while walking: what counts is the
+                # push's part; an extension under way shifts the pattern after it, not the baseline).
+                plan = self.gait.reference(est.t, shifted=False)
+                unpushed = sc.plan(est.t, plan.com, plan.com_velocity, soles, swing=ref.swing,
+                                   duration=duration) if phase.swing is not None else None
+                if unpushed is None or float(np.linalg.norm(step.target_centre - unpushed.target_centre)) \
+                        > self.tasks.stepping.replan_tolerance:
                     remaining = max(self._walk_steps_total - ref.steps_done, 0)
                     self._resume_steps = remaining if self.tasks.stepping.resume_walking else 0
                     self.capture = step

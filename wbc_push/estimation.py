@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import pinocchio as pin
@@ -258,18 +259,24 @@ class EstimatedState:
     com_acceleration: np.ndarray  # horizontal, from the pelvis IMU, low-pass filtered
     settled: bool                 # past the estimator's warm-up (filters initialised)
 
-    @property
+    # computed once per tick and read by many, so read-only
+    @cached_property
     def com(self) -> np.ndarray:
         """Kalman COG in x, y; kinematic COG height."""
-        return np.array([self.cog[0, 0], self.cog[1, 0], self.terms.com[2]])
+        return _read_only(np.array([self.cog[0, 0], self.cog[1, 0], self.terms.com[2]]))
 
-    @property
+    @cached_property
     def com_velocity(self) -> np.ndarray:
-        return np.array([self.cog[0, 1], self.cog[1, 1], self.terms.com_velocity[2]])
+        return _read_only(np.array([self.cog[0, 1], self.cog[1, 1], self.terms.com_velocity[2]]))
 
-    @property
+    @cached_property
     def zmp(self) -> np.ndarray:
-        return self.cog[:, 2].copy()
+        return _read_only(self.cog[:, 2].copy())
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    array.flags.writeable = False
+    return array
 
 
 class StateEstimator:

@@ -144,7 +144,7 @@ class SteppingConfig:
     resume_walking: bool          # after a capture step and a rest, walk the steps that were left
     cooldown: float               # no new standing capture step this soon after a landing
     swing_choice_margin: float    # standing capture steps swing the foot that captures better by more than this
-    replan_tolerance: float       # walking: a push is left to the planned step if its capture lands this close
+    replan_tolerance: float       # walking: a push is left to the pattern if it moves the capture step this little
     min_swing_time: float         # walking: a capture step replacing a swing under way takes at least this
     extension_window: float       # walking: a push the stance foot takes moves the next footstep by the capture
                                   # point's deviation from the plan, measured for this long after detection
