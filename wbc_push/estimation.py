@@ -15,10 +15,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 import pinocchio as pin
@@ -259,24 +259,19 @@ class EstimatedState:
     com_acceleration: np.ndarray  # horizontal, from the pelvis IMU, low-pass filtered
     settled: bool                 # past the estimator's warm-up (filters initialised)
 
-    # computed once per tick and read by many, so read-only
-    @cached_property
-    def com(self) -> np.ndarray:
-        """Kalman COG in x, y; kinematic COG height."""
-        return _read_only(np.array([self.cog[0, 0], self.cog[1, 0], self.terms.com[2]]))
+    com: np.ndarray = dataclasses.field(init=False)           # Kalman COG in x, y; kinematic COG height
+    com_velocity: np.ndarray = dataclasses.field(init=False)  # its rate, likewise
+    zmp: np.ndarray = dataclasses.field(init=False)           # the Kalman filter's ZMP
 
-    @cached_property
-    def com_velocity(self) -> np.ndarray:
-        return _read_only(np.array([self.cog[0, 1], self.cog[1, 1], self.terms.com_velocity[2]]))
-
-    @cached_property
-    def zmp(self) -> np.ndarray:
-        return _read_only(self.cog[:, 2].copy())
-
-
-def _read_only(array: np.ndarray) -> np.ndarray:
-    array.flags.writeable = False
-    return array
+    def __post_init__(self) -> None:
+        # computed once per tick and read by many, so read-only
+        cog, terms = self.cog, self.terms
+        for name, value in (("com", [cog[0, 0], cog[1, 0], terms.com[2]]),
+                            ("com_velocity", [cog[0, 1], cog[1, 1], terms.com_velocity[2]]),
+                            ("zmp", [cog[0, 2], cog[1, 2]])):
+            array = np.array(value)
+            array.flags.writeable = False
+            object.__setattr__(self, name, array)
 
 
 class StateEstimator:
