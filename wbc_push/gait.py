@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from wbc_push.types import other_foot
+
 GRAVITY = 9.81
 
 
@@ -121,16 +123,12 @@ def plan_footsteps(left: np.ndarray, right: np.ndarray, n_steps: int, params: Ga
     steps = []
     side = first
     for _ in range(n_steps):
-        target = np.array([positions[_other(side)][0] + params.step_length, lateral[side]])
+        target = np.array([positions[other_foot(side)][0] + params.step_length, lateral[side]])
         steps.append(Footstep(side, target))
         positions[side] = target
-        side = _other(side)
-    steps.append(Footstep(side, np.array([positions[_other(side)][0], lateral[side]])))
+        side = other_foot(side)
+    steps.append(Footstep(side, np.array([positions[other_foot(side)][0], lateral[side]])))
     return steps
-
-
-def _other(side: str) -> str:
-    return "right" if side == "left" else "left"
 
 
 def walking_pattern(left: np.ndarray, right: np.ndarray, footsteps: list[Footstep], params: GaitParameters,
@@ -151,12 +149,12 @@ def walking_pattern(left: np.ndarray, right: np.ndarray, footsteps: list[Footste
     # pattern starts with the COG at rest (ξ ≈ c) instead of with a velocity step.
     t += initial_hold
     zmp_knots.append((t, centre.copy()))
-    first_stance = _other(footsteps[0].side)  # the ZMP moves onto the foot that does not swing first
+    first_stance = other_foot(footsteps[0].side)  # the ZMP moves onto the foot that does not swing first
     phases.append(Phase(0.0, t + initial_double_support, ("left", "right")))
     t += initial_double_support
     zmp_knots.append((t, feet[first_stance].copy()))
     for i, step in enumerate(footsteps):
-        stance = _other(step.side)
+        stance = other_foot(step.side)
         start3 = np.array([*feet[step.side], 0.0])
         end3 = np.array([*step.position, 0.0])
         phases.append(Phase(t, params.single_support, (stance,), step.side, start3, end3))

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wbc_push.types import lateral_sign, other_foot
+
 GRAVITY = 9.81
 
 
@@ -139,8 +141,7 @@ class StepController:
         """For a step with `swing`: how far the step limits move the delay-aware target about the other
         foot (0: the step captures the LIPM), and whether reaching it would cross the legs (the target lies
         on the stance foot's other side, inside the lateral minimum: no step of this foot moves toward it)."""
-        stance = "right" if swing == "left" else "left"
-        side = 1.0 if swing == "left" else -1.0
+        stance, side = other_foot(swing), lateral_sign(swing)
         target = delay_aware_target(xi, centres[stance], self.omega, duration)
         landing = limit_step(target, centres[stance], side, self.limits)
         offset = target - centres[stance]
@@ -193,7 +194,7 @@ class StepController:
     def _landing(self, target: np.ndarray, stance_centre: np.ndarray, swing: str) -> tuple[np.ndarray, np.ndarray]:
         """Landing sole centre (x, y): the target (x, y) clamped to the limits; and the swing sole frame's end
         point (x, y, 0) that puts the centre there."""
-        landing = limit_step(target, stance_centre, 1.0 if swing == "left" else -1.0, self.limits)
+        landing = limit_step(target, stance_centre, lateral_sign(swing), self.limits)
         offset = self.sole_offsets[swing]
         return landing, np.array([landing[0] - offset[0], landing[1] - offset[1], 0.0])
 
@@ -208,7 +209,7 @@ class StepController:
         duration = self.step_time if duration is None else duration
         if swing is None:
             swing = self.choose_swing(xi, centres, duration)
-        stance = "right" if swing == "left" else "left"
+        stance = other_foot(swing)
         landing, end = self._landing(delay_aware_target(xi, centres[stance], self.omega, duration), centres[stance],
                                      swing)
         return CaptureStep(swing, stance, t, duration, soles[swing].copy(), end, landing, reason,

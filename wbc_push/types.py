@@ -1,6 +1,7 @@
 """Data crossing module lines: what the robot reports, what the controller commands, what a push is.
 
-Quaternions are (w, x, y, z) at every public boundary (MuJoCo and Unitree order).
+Quaternions are (w, x, y, z) at every public boundary (MuJoCo and Unitree order). A biped's feet are
+named "left" (+y of the heading frame) and "right".
 """
 
 from __future__ import annotations
@@ -9,6 +10,16 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+
+def other_foot(foot: str) -> str:
+    """The other foot: "left" <-> "right"."""
+    return "right" if foot == "left" else "left"
+
+
+def lateral_sign(foot: str) -> float:
+    """The side a foot is on, across the heading: +1 for the left foot, -1 for the right."""
+    return 1.0 if foot == "left" else -1.0
 
 
 @dataclass(frozen=True)
