@@ -17,7 +17,10 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
+
+if TYPE_CHECKING:
+    from wbc_push.sim.trial import TrialRun
 
 EXECUTORS = ("process", "dask")
 
@@ -216,7 +219,7 @@ class TrialCellEvaluator:
 
 
 PRE_PUSH_CACHE = 12          # trial runs kept stopped at their push, per process (4 groups of 3 seeds)
-_pre_push_runs: dict[tuple, object] = {}
+_pre_push_runs: dict[tuple, TrialRun] = {}   # (evaluator, variant, gait, phase, seed) -> run
 
 
 @functools.cache
