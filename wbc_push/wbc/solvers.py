@@ -53,21 +53,30 @@ class ProxsuiteSolver:
     def reset(self) -> None:
         self._qp, self._dims = None, None
 
+    def _fresh(self, p: QpProblem, dims: tuple[int, int, int]) -> None:
+        qp = proxsuite.proxqp.dense.QP(*dims, True)
+        qp.settings.eps_abs = self.eps_abs
+        qp.settings.max_iter = self.max_iter
+        qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        qp.init(p.H, p.g, p.A, p.b, p.C, p.lower, p.upper, p.lb, p.ub)
+        self._qp, self._dims = qp, dims
+
     def solve(self, p: QpProblem) -> QpResult:
         dims = (p.H.shape[0], p.A.shape[0], p.C.shape[0])
         start = time.perf_counter()
-        if self._dims != dims:
-            qp = proxsuite.proxqp.dense.QP(*dims, True)
-            qp.settings.eps_abs = self.eps_abs
-            qp.settings.max_iter = self.max_iter
-            qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-            qp.init(p.H, p.g, p.A, p.b, p.C, p.lower, p.upper, p.lb, p.ub)
-            self._qp, self._dims = qp, dims
-        else:
+        warm = self._dims == dims
+        if warm:
             # The preconditioner from the first tick is kept: consecutive problems have the same scaling,
             # and recomputing it every tick doubles the solve time for identical answers.
             self._qp.update(p.H, p.g, p.A, p.b, p.C, p.lower, p.upper, p.lb, p.ub, update_preconditioner=False)
+        else:
+            self._fresh(p, dims)
         self._qp.solve()
+        if warm and self._qp.results.info.status != _SOLVED:
+            # When the problem has changed a lot since that first tick (a capture step), the warm start with
+            # its preconditioner can end in a false "infeasible": solve it once more from scratch.
+            self._fresh(p, dims)
+            self._qp.solve()
         elapsed = time.perf_counter() - start
         results = self._qp.results
         status = results.info.status
