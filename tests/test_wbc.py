@@ -163,3 +163,17 @@ def test_swing_foot_rows_give_the_world_frame_acceleration_of_the_sole(g1):
     np.testing.assert_allclose(A @ a - b, np.concatenate([expected.linear, expected.angular]), atol=1e-8)
     np.testing.assert_allclose(cross3(np.array([1.0, 2.0, 3.0]), np.array([-2.0, 0.5, 4.0])),
                                np.cross([1.0, 2.0, 3.0], [-2.0, 0.5, 4.0]))
+
+
+def test_a_warm_start_that_fails_is_solved_again_from_scratch(g1, tasks):
+    # Walking, pushed from the front early in a step (the demo's walking push): the capture step's problems
+    # were reported infeasible twice by the warm-started solver with the first tick's preconditioner,
+    # although feasible (a fresh solver solves them); each gave a safe command.
+    from wbc_push.analysis.reproduce import push_phase
+    from wbc_push.sim.trial import PushRequest, TrialRun, TrialSpec
+
+    push = PushRequest("pelvis", 180.0, 0.3, 0.1)
+    run = TrialRun(TrialSpec(gait="walk", steps=6, phase=push_phase(tasks, 0.5), push=push), g1, tasks, metrics=False)
+    run.run_until(3.9)
+    assert run.controller.capture_steps and not run.fell
+    assert run.controller.stats.qp_failures == 0
