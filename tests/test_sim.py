@@ -42,6 +42,22 @@ def test_motor_law_clips_to_effort():
     assert tau == pytest.approx([10.0, 103.0, 30.0])
 
 
+def test_world_actuators_run_the_motor_law(g1, tasks):
+    sim = Simulation(g1, tasks.sim)
+    rng = np.random.default_rng(3)
+    n, idx = g1.n_joints, sim.index
+    sim.data.qvel[idx.dof_adr] = rng.normal(0.0, 1.0, n)
+    # targets near and far: some joints inside their effort, some clipped at it
+    cmd = JointCommand(q=g1.q_standing + rng.normal(0.0, 0.3, n), dq=rng.normal(0.0, 1.0, n),
+                       tau=rng.normal(0.0, 20.0, n), kp=g1.kp * rng.uniform(0.5, 2.0, n),
+                       kd=g1.kd * rng.uniform(0.5, 2.0, n))
+    sim.apply(cmd)
+    mujoco.mj_forward(sim.model, sim.data)
+    expected = motor_torque(cmd, sim.data.qpos[idx.qpos_adr], sim.data.qvel[idx.dof_adr], g1.tau_max)
+    assert np.any(np.abs(expected) == g1.tau_max) and np.any(np.abs(expected) < g1.tau_max)
+    assert sim.data.actuator_force == pytest.approx(expected, rel=1e-9, abs=1e-9)
+
+
 def _settled_sim(g1, tasks, seconds: float = 0.6) -> Simulation:
     sim = Simulation(g1, tasks.sim, ankle_ft=True)
     ctrl = PushRecoveryController(g1, tasks, sim.control_period)

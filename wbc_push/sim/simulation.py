@@ -42,7 +42,6 @@ class Simulation:
         self.control_period = self.substeps * self.model.opt.timestep
         self.pushes: list[PushSpec] = []
         self._push_body = {}
-        self._command: JointCommand | None = None
         self._foot_body_set = set(self.index.foot_bodies)
         self._is_foot_body = np.zeros(self.model.nbody, dtype=bool)
         self._is_foot_body[list(self.index.foot_bodies)] = True
@@ -71,7 +70,7 @@ class Simulation:
         self.data.qpos[self.index.qpos_adr] = q[7:]
         mujoco.mj_forward(self.model, self.data)
         n = self.robot.n_joints
-        self._command = JointCommand(q[7:].copy(), np.zeros(n), np.zeros(n), self.robot.kp, self.robot.kd)
+        self.apply(JointCommand(q[7:].copy(), np.zeros(n), np.zeros(n), self.robot.kp, self.robot.kd))
         self.nominal_pelvis_height = float(q[2])
 
     def add_push(self, push: PushSpec) -> None:
@@ -115,13 +114,22 @@ class Simulation:
         )
 
     def apply(self, command: JointCommand) -> None:
-        self._command = command
+        """Hand the command to the drives: the world's actuators hold it (see `wbc_push.sim.world`) until
+        the next one, with ctrl = tau + kp q* + kd dq* and bias gains −kp, −kd."""
+        self.model.actuator_biasprm[:, 1] = -command.kp
+        self.model.actuator_biasprm[:, 2] = -command.kd
+        self.data.ctrl[:] = command.tau + command.kp * command.q + command.kd * command.dq
 
     def step(self) -> None:
-        """Advance one control period under the last command, running the motor law every physics step."""
-        d, idx, cmd = self.data, self.index, self._command
+        """Advance one control period under the last command; the motor law runs every physics step (the
+        world's actuators, see `wbc_push.sim.world`), so between pushes MuJoCo takes the substeps alone."""
+        m, d = self.model, self.data
+        end = d.time + self.control_period
+        if not any(push.start < end and d.time < push.start + push.duration for push in self.pushes):
+            mujoco.mj_step(m, d, self.substeps)
+            self._steps += self.substeps
+            return
         for _ in range(self.substeps):
-            d.ctrl[:] = motor_torque(cmd, d.qpos[idx.qpos_adr], d.qvel[idx.dof_adr], self.robot.tau_max)
             d.xfrc_applied[:] = 0.0
             for push in self.pushes:
                 if push.active(d.time):
@@ -129,7 +137,7 @@ class Simulation:
                     point = d.xpos[body] + d.xmat[body].reshape(3, 3) @ push.point
                     d.xfrc_applied[body, :3] += push.force
                     d.xfrc_applied[body, 3:] += np.cross(point - d.xipos[body], push.force)
-            mujoco.mj_step(self.model, d)
+            mujoco.mj_step(m, d)
             self._steps += 1
         d.xfrc_applied[:] = 0.0
 

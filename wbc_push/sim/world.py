@@ -99,11 +99,17 @@ def compile_world(robot: RobotSpec, sim: SimConfig, ankle_ft: bool = False) -> t
     spec.visual.global_.offwidth = 640
     spec.visual.global_.offheight = 480
 
+    # The drive's law as MuJoCo's affine actuator, evaluated every physics step inside `mj_step`:
+    # force = ctrl + b1·q + b2·dq clipped to ±effort, with ctrl = tau + kp q* + kd dq*, b1 = −kp, b2 = −kd
+    # (`Simulation.step` writes them) is τ = clip(tau + kp (q* − q) + kd (dq* − dq), ±effort).
     for name, armature, effort in zip(robot.joint_names, robot.armature, robot.tau_max, strict=True):
         joint = spec.joint(name)
         joint.armature = float(armature)
         spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
-                          ctrlrange=[-effort, effort], ctrllimited=True)
+                          gaintype=mujoco.mjtGain.mjGAIN_FIXED, gainprm=[1.0] + [0.0] * 9,
+                          biastype=mujoco.mjtBias.mjBIAS_AFFINE, biasprm=[0.0] * 10,
+                          ctrllimited=mujoco.mjtLimited.mjLIMITED_FALSE,
+                          forcerange=[-effort, effort], forcelimited=mujoco.mjtLimited.mjLIMITED_TRUE)
 
     imu_body = spec.body(robot.imu_link)
     imu_body.add_site(name="imu")
