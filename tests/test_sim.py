@@ -118,10 +118,23 @@ def test_pd_alone_falls_and_fall_test_sees_it(g1, tasks):
     assert sim.fallen(tasks.trial)
 
 
-def test_control_rate_must_divide_the_physics_rate(g1, tasks):
-    assert Simulation(g1, tasks.sim, control_rate_hz=200.0).substeps == 5  # the paper's 5 ms
-    with pytest.raises(ValueError, match="300"):
-        Simulation(g1, tasks.sim, control_rate_hz=300.0)
+@pytest.mark.parametrize("rate", [500.0, 200.0, 300.0, 1000.0])
+def test_physics_step_divides_the_control_period(g1, tasks, rate):
+    sim = Simulation(g1, tasks.sim, control_rate_hz=rate)
+    assert sim.control_period == pytest.approx(1.0 / rate, rel=1e-12)
+    assert sim.substeps * sim.model.opt.timestep == pytest.approx(sim.control_period, rel=1e-12)
+    assert sim.model.opt.timestep <= tasks.sim.timestep * (1 + 1e-9)
+    if sim.substeps > 1:   # the longest such step: one substep fewer would exceed the task file's
+        assert sim.control_period / (sim.substeps - 1) > tasks.sim.timestep
+    start = sim.time
+    sim.step()
+    assert sim.time - start == pytest.approx(1.0 / rate, rel=1e-9)
+
+
+def test_control_rate_must_be_positive(g1, tasks):
+    for rate in (-5.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="control rate"):
+            Simulation(g1, tasks.sim, control_rate_hz=rate)
 
 
 def test_noise_only_when_asked(g1, tasks):

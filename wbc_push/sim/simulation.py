@@ -34,12 +34,12 @@ class Simulation:
         self.model, self.index = build_world(robot, sim, ankle_ft=self.has_ft)
         self.data = mujoco.MjData(self.model)
         rate = control_rate_hz or robot.control_rate_hz
-        ratio = 1.0 / (rate * self.model.opt.timestep)
-        self.substeps = round(ratio)
-        if self.substeps < 1 or abs(ratio - self.substeps) > 1e-6:
-            raise ValueError(f"control rate {rate} Hz is not an integer divisor of the physics rate "
-                             f"{1.0 / self.model.opt.timestep:.0f} Hz (sim.timestep_s in the task file)")
-        self.control_period = self.substeps * self.model.opt.timestep
+        if not (math.isfinite(rate) and rate > 0.0):
+            raise ValueError(f"control rate must be a positive number of Hz, got {rate}")
+        # the physics step: the longest that divides the control period and is at most the task file's
+        self.control_period = 1.0 / rate
+        self.substeps = math.ceil(self.control_period / sim.timestep - 1e-9)
+        self.model.opt.timestep = self.control_period / self.substeps
         self.pushes: list[PushSpec] = []
         self._push_body = {}
         self._foot_body_set = set(self.index.foot_bodies)
