@@ -17,7 +17,7 @@ def test_default_task_file_loads(tasks):
 
 @pytest.mark.parametrize(("old", "new", "key"), [
     ('solver = "proxsuite"', 'solver = "magic"', "wbc.solver"),
-    ("timestep_s = 0.001", "timestep_s = 0.01", "sim.timestep_s"),
+    ("timestep_s = 0.002", "timestep_s = 0.01", "sim.timestep_s"),
     ("kp = [40.0, 40.0, 60.0]", "kp = [40.0, 40.0]", "wbc.com.kp"),
     ("gyro = 0.005", "gyro = -1.0", "sim.noise.gyro"),
     ("gyro = 0.005", "gyroscope = 0.1", "sim.noise.gyroscope"),
