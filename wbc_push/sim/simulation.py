@@ -18,7 +18,8 @@ from wbc_push.types import JointCommand, PushSpec, RobotState
 
 
 def motor_torque(cmd: JointCommand, q: np.ndarray, dq: np.ndarray, effort: np.ndarray) -> np.ndarray:
-    """The drive's law, every physics step: τ = clip(tau + kp (q* − q) + kd (dq* − dq), ±effort)."""
+    """The drive's law, every physics step: τ = clip(tau + kp (q* − q) + kd (dq* − dq), ±effort) (the world's
+    actuators compute it inside MuJoCo; this is its reference)."""
     return np.minimum(np.maximum(cmd.tau + cmd.kp * (cmd.q - q) + cmd.kd * (cmd.dq - dq), -effort), effort)
 
 

@@ -101,7 +101,8 @@ def compile_world(robot: RobotSpec, sim: SimConfig, ankle_ft: bool = False) -> t
 
     # The drive's law as MuJoCo's affine actuator, evaluated every physics step inside `mj_step`:
     # force = ctrl + b1·q + b2·dq clipped to ±effort, with ctrl = tau + kp q* + kd dq*, b1 = −kp, b2 = −kd
-    # (`Simulation.step` writes them) is τ = clip(tau + kp (q* − q) + kd (dq* − dq), ±effort).
+    # (`Simulation.apply` writes them) is τ = clip(tau + kp (q* − q) + kd (dq* − dq), ±effort). The implicitfast
+    # integrator takes the −kd dq part implicitly, as a drive's inner loop far faster than the physics step would.
     for name, armature, effort in zip(robot.joint_names, robot.armature, robot.tau_max, strict=True):
         joint = spec.joint(name)
         joint.armature = float(armature)
