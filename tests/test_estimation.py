@@ -231,6 +231,24 @@ def test_a_foot_that_slid_under_load_is_re_anchored_from_the_other(g1, tasks):
                                                            + 0.5 * tasks.estimation.slip_tolerance, abs=1e-6)
 
 
+def test_a_foot_that_slides_during_a_noisy_push_is_the_one_re_anchored(g1, tasks):
+    """A 45° push (0.2 m/s, sensor noise on) slides the unloaded right foot ~7 mm. Which foot slid is judged
+    from the friction use low-pass filtered over ticks: one tick's noisy ratio picked the left foot here, and
+    the COG estimate kept a 7 mm error for good."""
+    from wbc_push.sim.trial import PushRequest, TrialRun, TrialSpec
+
+    spec = TrialSpec(push=PushRequest("pelvis", 45.0, 0.2, 0.1), seed=0, noise=True)
+    run = TrialRun(spec, g1, tasks, metrics=False)
+    start = run.sim.foot_positions()[1, :2]
+    run.run_until(2.0)
+    assert np.linalg.norm(run.sim.foot_positions()[1, :2] - start) > tasks.estimation.slip_tolerance
+    errors = []
+    while run.sim.time < 2.5:
+        run.tick()
+        errors.append(np.linalg.norm(run.controller.last_info.estimate.com[:2] - run.sim.true_com()[:2]))
+    assert max(errors) < 0.003
+
+
 def test_a_foot_the_controller_lifts_does_not_anchor_the_base(g1, tasks):
     """The right leg swings forward while its torques still read load (the foot peeling off, noisy sensing):
     told that the controller lifts it, the estimator keeps the base on the left foot; not told, the base

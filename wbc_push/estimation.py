@@ -303,6 +303,7 @@ class StateEstimator:
                                                   config.wrench_damping)
         self.kalman = CogKalmanFilter(period, robot.nominal_cog_height, config.process_cov, config.sensor_cov)
         self._acc_alpha = 1.0 - np.exp(-2.0 * np.pi * config.acceleration_cutoff_hz * period)
+        self._friction_alpha = 1.0 - math.exp(-period / config.slip_friction_time)
         self._foot_inertia = []
         for foot in robot.feet:
             frame = self.model.frames[self.model.getFrameId(foot.link)]
@@ -321,7 +322,7 @@ class StateEstimator:
         self._acc_filtered: np.ndarray | None = None
         self._ticks = 0
         self._load_share = [1.0 / len(self.feet)] * len(self.feet)
-        self._friction_use = [0.0] * len(self.feet)   # |f_xy| / f_z per foot (sole frame), last tick
+        self._friction_use = [0.0] * len(self.feet)   # |f_xy| / f_z per foot (sole frame), low-pass filtered
         self._last_slip: tuple[int, float] | None = None   # (foot index, time) of the last re-anchored slide
 
     def _base_rotation(self, imu_quat: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float, float]]:
@@ -401,7 +402,10 @@ class StateEstimator:
                                             [terms.contacts[f].jacobian for f in self._sole_frames])
         normal_forces = (rotations[:, 2, :] * wrenches[:, :3]).sum(axis=1).tolist()   # world f_z per foot
         loads = [max(fz, 0.0) for fz in normal_forces]
-        self._friction_use = [math.hypot(w[0], w[1]) / max(w[2], 1e-6) for w in wrenches.tolist()]
+        # one tick's ratio is noisy (with sensor noise the two feet's swapped from tick to tick during a slide)
+        alpha = self._friction_alpha
+        self._friction_use = [use + alpha * (math.hypot(w[0], w[1]) / max(w[2], 1e-6) - use)
+                              for use, w in zip(self._friction_use, wrenches.tolist(), strict=True)]
         total = sum(loads)
         self._load_share = [load / total for load in loads] if total > 1e-6 else [1.0 / len(loads)] * len(loads)
         stance = self.contacts.update(dict(zip(self.feet, normal_forces, strict=True)))

@@ -92,6 +92,7 @@ class EstimationConfig:
     slip_load_share: float        # a foot in contact carrying less than this share follows the loaded one
     slip_tolerance: float         # both loaded: anchors this far off the legs' sole-to-sole vector mean a slip
     slip_memory: float            # a slip this soon after the last is the same foot's
+    slip_friction_time: float     # time constant of the friction use that decides which foot slid
     anchor_max_tilt: float        # a foot tilted more than this (rad) is rocking on an edge: it does not anchor
 
 
@@ -295,6 +296,7 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         slip_load_share=e.number("slip_load_share", low=0.0, high=0.5),
         slip_tolerance=e.number("slip_tolerance_m", low=0.0, high=0.1),
         slip_memory=e.number("slip_memory_s", low=0.0, high=10.0),
+        slip_friction_time=e.number("slip_friction_time_s", low=1e-4, high=1.0),
         anchor_max_tilt=e.number("anchor_max_tilt_rad", low=0.0, high=1.0),
     )
     pm = root.section("push_monitor")
