@@ -8,7 +8,14 @@ import math
 import numpy as np
 import pytest
 
-from wbc_push.gait import GaitParameters, GaitPlayer, plan_footsteps, swing_trajectory, walking_pattern
+from wbc_push.gait import (
+    GaitParameters,
+    GaitPlayer,
+    StepAdjustment,
+    plan_footsteps,
+    swing_trajectory,
+    walking_pattern,
+)
 from wbc_push.sim.trial import TrialSpec, run_trial
 
 PARAMS = GaitParameters(step_length=0.15, step_width=0.237, single_support=0.5, double_support=0.15,
@@ -88,6 +95,48 @@ def test_a_shifted_walk_blends_in_without_jumps_and_moves_every_later_footstep()
         assert player.reference(end).swing_position[:2] == pytest.approx(ph.swing_to[:2] + delta, abs=1e-4)
     # a second call only changes the size; `shifted=False` gives the plan as made
     assert player.shift_rest(t_push + 0.05, 2 * delta, 0.2).t0 == shift.t0
+    assert player.reference(p.duration - 0.01, shifted=False).com == pytest.approx(p.com[-1], abs=1e-3)
+
+
+def test_a_step_adjustment_is_a_lipm_trajectory_continuous_in_position():
+    omega = math.sqrt(9.81 / PARAMS.cog_height)
+    adj = StepAdjustment(3, t0=1.0, t1=1.3, delta=np.array([0.0, 1.0]), omega=omega)
+    times = np.arange(0.9, 3.0, 1e-4)
+    c, dc, ddc, dp = np.array([adj.offsets(t) for t in times]).T
+    assert np.all(c[times <= 1.0] == 0.0) and np.all(dp[times < 1.3] == 0.0) and np.all(dp[times >= 1.3] == 1.0)
+    assert np.max(np.abs(np.diff(c))) < 1e-3                        # no jump in position, at t0 or at the landing
+    away = np.abs(times - 1.0) > 1e-3          # (at t0 the velocity reference takes the DCM error: a step)
+    assert np.gradient(c, times)[away][5:-5] == pytest.approx(dc[away][5:-5], abs=2e-3)   # its derivative
+    assert ddc == pytest.approx(omega**2 * (c - dp))                # the LIPM: c̈ = ω² (c − p)
+    xi = c + dc / omega                                             # the DCM leads the ZMP move, e^{ω (t − t1)}
+    before = (times > 1.0) & (times < 1.3)
+    assert xi[before] == pytest.approx(np.exp(omega * (times[before] - 1.3)))
+    assert xi[times >= 1.3] == pytest.approx(1.0) and c[-1] == pytest.approx(1.0, abs=1e-3)
+
+
+def test_an_adjusted_step_lands_moved_and_the_rest_of_the_walk_with_it():
+    _, p = _pattern(4)
+    offsets = {"left": np.zeros(2), "right": np.zeros(2)}
+    player, plain = GaitPlayer(p, 0.0, offsets, 0.05), GaitPlayer(p, 0.0, offsets, 0.05)
+    swings = [i for i, ph in enumerate(p.phases) if ph.swing is not None]
+    swing = p.phases[swings[1]]
+    t = swing.start + 0.1
+    delta = np.array([0.0, 0.05])
+    adj = player.adjust_step(t, delta, math.sqrt(9.81 / PARAMS.cog_height))
+    assert adj is not None and adj.phase_index == swings[1]
+    assert player.adjust_step(t + 0.05, delta, adj.omega) is None      # once per swing
+    assert player.reference(t - 1e-3).com == pytest.approx(plain.reference(t - 1e-3).com)
+    assert player.reference(t + 1e-3).com == pytest.approx(plain.reference(t + 1e-3).com, abs=1e-4)
+    land = swing.start + swing.duration - 1e-6
+    assert player.reference(land).swing_position[:2] == pytest.approx(swing.swing_to[:2] + delta, abs=1e-4)
+    for i in swings[2:]:
+        ph = p.phases[i]
+        end = ph.start + ph.duration - 1e-6
+        assert player.reference(end).swing_position[:2] == pytest.approx(ph.swing_to[:2] + delta, abs=1e-4)
+    # the ZMP moves with the landing, not before; the plan as made is still there
+    assert player.reference(land).zmp == pytest.approx(plain.reference(land).zmp)
+    assert player.reference(land + 0.01).zmp == pytest.approx(plain.reference(land + 0.01).zmp + delta)
+    assert player.reference(p.duration - 0.01).com == pytest.approx(p.com[-1] + delta, abs=2e-3)
     assert player.reference(p.duration - 0.01, shifted=False).com == pytest.approx(p.com[-1], abs=1e-3)
 
 

@@ -154,3 +154,26 @@ def test_a_small_swing_side_push_late_in_a_walking_step_leaves_the_walk_to_the_p
     result = run.finish()
     assert result.recovered and not result.fell
     assert run.controller.capture_steps == []
+
+
+def test_a_stance_side_walking_push_moves_the_next_landing_toward_it(g1, tasks):
+    # Pushed toward the stance foot early in its single support (0.1 m/s, sensor noise), the capture point
+    # stays inside that foot, so no capture step starts; the planned landing then left the COG to drift out
+    # over the other foot's outer edge a step later, and the robot fell (the walking envelope's weak cells).
+    # The sideways step adjustment lands the swing foot where the DCM is going instead.
+    from wbc_push.sim.trial import PushRequest, TrialRun, TrialSpec
+
+    spec = TrialSpec(gait="walk", steps=4, phase=0.0, push=PushRequest("pelvis", 90.0, 0.1, 0.1), seed=0, noise=True)
+    run = TrialRun(spec, g1, tasks, metrics=False)
+    run.run_until_push()
+    gait = run.controller.gait
+    result = run.finish()
+    assert result.recovered and not result.fell
+    g, st = tasks.gait, tasks.stepping
+    after = [a for a in gait.adjustments if a.t0 + gait.t0 >= run.push_start]
+    # the right foot, swinging, lands toward the left (stance) foot, no nearer than the legs allow
+    inward = [a for a in after if gait.pattern.phases[a.phase_index].swing == "right" and a.delta[1] > 0.0]
+    assert inward and all(a.delta[1] <= g.step_width - st.min_width + 1e-9 for a in inward)
+    for a in gait.adjustments:   # every adjustment within the width band
+        outward = (1.0 if gait.pattern.phases[a.phase_index].swing == "left" else -1.0) * a.delta[1]
+        assert st.min_width - g.step_width - 1e-9 <= outward <= st.max_width - g.step_width + 1e-9

@@ -22,7 +22,7 @@ from wbc_push.regulator import AngularMomentumRegulator, ImpedanceGains, Regulat
 from wbc_push.robot import RobotSpec
 from wbc_push.stepping import CaptureStep, StepController, StepLimits
 from wbc_push.taskfile import TaskConfig
-from wbc_push.types import JointCommand, RobotState
+from wbc_push.types import JointCommand, RobotState, lateral_sign
 from wbc_push.wbc.qp import WbcSolution, WholeBodyQP
 
 log = logging.getLogger("wbc_push.controller")
@@ -474,6 +474,7 @@ class PushRecoveryController:
                 self._rest_since = None
         if self.capture is None and self.gait is not None and sc is not None:
             self._extend_walk(est, push, sc)
+            self._adjust_lateral_step(est, sc)
         step = self.capture
         if step is not None:
             st = self.tasks.stepping
@@ -524,6 +525,29 @@ class PushRecoveryController:
             elif est.t - self._rest_since >= self.tasks.stepping.rest_time:
                 self.walk(self._resume_steps)
                 self._resume_steps = 0
+
+    def _adjust_lateral_step(self, est: EstimatedState, sc: StepController) -> None:
+        """Sideways footstep adjustment of a walk (the DCM's answer to an error the ankle cannot take back):
+        `adjust_after_s` into each swing, a DCM off the plan's by more than `adjust_tolerance_m` sideways
+        moves the landing (and the rest of the walk, `GaitPlayer.adjust_step`) by the error grown until the
+        landing, (ξ − ξ_plan)·e^{ω T}, T the swing time left but at most a capture step's (a slow gait's
+        ankle holds the DCM over longer), within the width the legs allow (no crossing, `max_width_m`)."""
+        st, g = self.tasks.stepping, self.tasks.gait
+        tr = est.t - self.gait.t0
+        phase = self.gait.pattern.phase_at(tr)
+        left = phase.start + phase.duration - tr
+        if phase.swing is None or tr - phase.start < st.adjust_after or left < st.min_swing_time:
+            return
+        plan = self.gait.reference(est.t)
+        lateral = self._heading[:2, 1]
+        xi = sc.capture_point(est.com, est.com_velocity)
+        deviation = float(lateral @ (xi - (plan.com + plan.com_velocity / self.omega)))
+        if abs(deviation) < st.adjust_tolerance:
+            return
+        side = lateral_sign(phase.swing)
+        outward = side * deviation * math.exp(self.omega * min(left, st.step_time))
+        outward = float(np.clip(outward, st.min_width - g.step_width, st.max_width - g.step_width))
+        self.gait.adjust_step(est.t, lateral * side * outward, self.omega)
 
     def _extend_walk(self, est: EstimatedState, push: PushState, sc: StepController) -> None:
         """Paper §II.C's extended step, for a push the stance foot takes: for `extension_window` after the

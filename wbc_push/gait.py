@@ -217,6 +217,39 @@ class WalkShift:
     delta: np.ndarray
 
 
+@dataclass(frozen=True)
+class StepAdjustment:
+    """The footstep of swing `phase_index` and every later one moved by `delta` (x, y), decided at `t0`
+    (pattern time) for the landing at `t1`, with the COG reference the LIPM's answer to that move. The ZMP
+    reference moves by Δ at the landing; the DCM's, ahead of it, by δξ = Δ e^{ω (t − t1)} (so at t0 the
+    reference takes the DCM error Δ e^{−ω (t1 − t0)} that made the move as its own); the COG's follows the
+    DCM, δċ = ω (δξ − δc) from δc(t0) = 0:
+
+        t0 < t < t1:  δc = ½ (e^{ω (t − t1)} − e^{ω (t0 − t1)} e^{−ω (t − t0)})
+        t ≥ t1:       δc = 1 − (1 − δc(t1)) e^{−ω (t − t1)}          (per unit of Δ)
+
+    with δc̈ = ω² (δc − δp): the reference stays a LIPM trajectory, continuous in position."""
+
+    phase_index: int
+    t0: float
+    t1: float
+    delta: np.ndarray
+    omega: float
+
+    def offsets(self, tr: float) -> tuple[float, float, float, float]:
+        """(δc, δċ, δc̈, δp) per unit of delta at pattern time tr."""
+        w, t0, t1 = self.omega, self.t0, self.t1
+        if tr <= t0:
+            return 0.0, 0.0, 0.0, 0.0
+        if tr < t1:
+            xi = math.exp(w * (tr - t1))
+            c = 0.5 * (xi - math.exp(w * (t0 - t1)) * math.exp(-w * (tr - t0)))
+            return c, w * (xi - c), w * w * c, 0.0
+        c1 = 0.5 * (1.0 - math.exp(-2.0 * w * (t1 - t0)))
+        c = 1.0 - (1.0 - c1) * math.exp(-w * (tr - t1))
+        return c, w * (1.0 - c), w * w * (c - 1.0), 1.0
+
+
 class GaitPlayer:
     """Plays a `WalkingPattern` from time `t0`; `sole_offsets` maps each foot's sole centre to its sole frame."""
 
@@ -225,6 +258,20 @@ class GaitPlayer:
         self.pattern, self.t0, self.sole_offsets = pattern, t0, sole_offsets
         self.swing_height = swing_height
         self.shift: WalkShift | None = None
+        self.adjustments: list[StepAdjustment] = []
+
+    def adjust_step(self, t: float, delta: np.ndarray, omega: float) -> StepAdjustment | None:
+        """Move the footstep of the swing under way at `t` (and every later one) by `delta`, with the COG
+        reference of `StepAdjustment`. Once per swing; None outside a single support."""
+        tr = t - self.t0
+        for i, phase in enumerate(self.pattern.phases):
+            if phase.swing is not None and phase.start <= tr < phase.start + phase.duration:
+                if any(a.phase_index == i for a in self.adjustments):
+                    return None
+                adjustment = StepAdjustment(i, tr, phase.start + phase.duration, np.asarray(delta, float), omega)
+                self.adjustments.append(adjustment)
+                return adjustment
+        return None
 
     def shift_rest(self, t: float, delta: np.ndarray, min_time_left: float) -> WalkShift | None:
         """Move the rest of the walk by `delta`: the first swing that lands at least `min_time_left` after
@@ -277,10 +324,26 @@ class GaitPlayer:
                     end = end + move
                 elif index == first:
                     end = end + r * move
+            if shifted and self.adjustments:
+                index = next(i for i, ph in enumerate(p.phases) if ph is phase)
+                for adj in self.adjustments:
+                    move = np.array([*adj.delta, 0.0])
+                    if index >= adj.phase_index + 2:
+                        start = start + move
+                    if index > adj.phase_index:
+                        end = end + move
+                    elif index == adj.phase_index:
+                        end = end + quintic_blend((tr - adj.t0) / max(adj.t1 - adj.t0, 1e-9))[0] * move
             pos, vel, acc = swing_trajectory(start, end, self.swing_height, phase.duration, tr - phase.start)
         stance = ("left", "right") if finished else phase.stance
-        return GaitReference(p.com[k] + r * delta, p.com_velocity[k] + dr * delta,
-                             p.com_acceleration[k] + ddr * delta, p.zmp[k] + r * delta, p.zmp_rate[k] + dr * delta,
+        com, com_velocity = p.com[k] + r * delta, p.com_velocity[k] + dr * delta
+        com_acceleration, zmp = p.com_acceleration[k] + ddr * delta, p.zmp[k] + r * delta
+        for adj in self.adjustments if shifted else ():
+            c, dc, ddc, dp = adj.offsets(tr)
+            d = adj.delta
+            com, com_velocity, com_acceleration = com + c * d, com_velocity + dc * d, com_acceleration + ddc * d
+            zmp = zmp + dp * d
+        return GaitReference(com, com_velocity, com_acceleration, zmp, p.zmp_rate[k] + dr * delta,
                              stance, swing, pos, vel, acc, steps_done, finished)
 
 

@@ -149,6 +149,8 @@ class SteppingConfig:
     min_swing_time: float         # walking: a capture step replacing a swing under way takes at least this
     extension_window: float       # walking: a push the stance foot takes moves the next footstep by the capture
                                   # point's deviation from the plan, measured for this long after detection
+    adjust_after: float           # walking: this long into a swing, a sideways DCM error moves the landing ...
+    adjust_tolerance: float       # ... when it exceeds this
 
 
 @dataclass(frozen=True)
@@ -346,6 +348,8 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         replan_tolerance=st.number("replan_tolerance_m", low=0.0, high=1.0),
         min_swing_time=st.number("min_swing_time_s", low=0.05, high=5.0),
         extension_window=st.number("extension_window_s", low=0.0, high=5.0),
+        adjust_after=st.number("adjust_after_s", low=0.0, high=5.0),
+        adjust_tolerance=st.number("adjust_tolerance_m", low=0.0, high=1.0),
     )
     if not stepping.min_width < stepping.max_width:
         raise ConfigError(path, "stepping.max_width_m", f"a number above min_width_m ({stepping.min_width})",
