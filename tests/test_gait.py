@@ -29,6 +29,14 @@ def _pattern(n=4):
     return steps, walking_pattern(LEFT, RIGHT, steps, PARAMS, 0.002, final_double_support=1.5)
 
 
+def _players():
+    """A 4-step pattern, a player to modify and a plain one beside it, and the pattern's swing phases."""
+    _, p = _pattern(4)
+    offsets = {"left": np.zeros(2), "right": np.zeros(2)}
+    swings = [i for i, ph in enumerate(p.phases) if ph.swing is not None]
+    return p, GaitPlayer(p, 0.0, offsets, 0.05), GaitPlayer(p, 0.0, offsets, 0.05), swings
+
+
 def test_footsteps_alternate_forward_without_crossing():
     steps, _ = _pattern(4)
     assert [s.side for s in steps] == ["left", "right", "left", "right", "left"]
@@ -61,10 +69,7 @@ def test_zmp_stays_under_the_stance_foot_in_single_support():
 
 
 def test_a_shifted_walk_blends_in_without_jumps_and_moves_every_later_footstep():
-    _, p = _pattern(4)
-    offsets = {"left": np.zeros(2), "right": np.zeros(2)}
-    player, plain = GaitPlayer(p, 0.0, offsets, 0.05), GaitPlayer(p, 0.0, offsets, 0.05)
-    swings = [i for i, ph in enumerate(p.phases) if ph.swing is not None]
+    p, player, plain, swings = _players()
     first = p.phases[swings[1]]
     t_push = first.start + 0.1
     delta = np.array([0.04, 0.0])
@@ -115,10 +120,7 @@ def test_a_step_adjustment_is_a_lipm_trajectory_continuous_in_position():
 
 
 def test_an_adjusted_step_lands_moved_and_the_rest_of_the_walk_with_it():
-    _, p = _pattern(4)
-    offsets = {"left": np.zeros(2), "right": np.zeros(2)}
-    player, plain = GaitPlayer(p, 0.0, offsets, 0.05), GaitPlayer(p, 0.0, offsets, 0.05)
-    swings = [i for i, ph in enumerate(p.phases) if ph.swing is not None]
+    p, player, plain, swings = _players()
     swing = p.phases[swings[1]]
     t = swing.start + 0.1
     delta = np.array([0.0, 0.05])

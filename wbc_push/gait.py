@@ -314,26 +314,23 @@ class GaitPlayer:
         if swing is not None:
             offset = np.array([*self.sole_offsets[swing], 0.0])
             start, end = phase.swing_from - offset, phase.swing_to - offset
-            if self.shift is not None and shifted:
+            # footstep moves (the shift, the adjustments): (first swing moved, move, share landed so far)
+            moves = []
+            if shifted:
+                if self.shift is not None:
+                    moves.append((self.shift.phase_index, delta, r))
+                moves += [(a.phase_index, a.delta, quintic_blend((tr - a.t0) / max(a.t1 - a.t0, 1e-9))[0])
+                          for a in self.adjustments]
+            if moves:
                 index = next(i for i, ph in enumerate(p.phases) if ph is phase)
-                first = self.shift.phase_index
-                move = np.array([*delta, 0.0])
-                if index >= first + 2:     # lifted from where a moved step put it
-                    start = start + move
-                if index > first:
-                    end = end + move
-                elif index == first:
-                    end = end + r * move
-            if shifted and self.adjustments:
-                index = next(i for i, ph in enumerate(p.phases) if ph is phase)
-                for adj in self.adjustments:
-                    move = np.array([*adj.delta, 0.0])
-                    if index >= adj.phase_index + 2:
+                for first, moved, share in moves:
+                    move = np.array([*moved, 0.0])
+                    if index >= first + 2:     # lifted from where a moved step put it
                         start = start + move
-                    if index > adj.phase_index:
+                    if index > first:
                         end = end + move
-                    elif index == adj.phase_index:
-                        end = end + quintic_blend((tr - adj.t0) / max(adj.t1 - adj.t0, 1e-9))[0] * move
+                    elif index == first:
+                        end = end + share * move
             pos, vel, acc = swing_trajectory(start, end, self.swing_height, phase.duration, tr - phase.start)
         stance = ("left", "right") if finished else phase.stance
         com, com_velocity = p.com[k] + r * delta, p.com_velocity[k] + dr * delta
