@@ -189,3 +189,20 @@ def test_gait_database_interpolates_and_caches(tmp_path):
     assert not changed.built_from_cache and changed.key != db.key
     other_robot = GaitDatabase(PARAMS, lengths, 0.002, "talos", cache_dir=tmp_path)
     assert not other_robot.built_from_cache
+
+
+def test_the_same_reference_is_computed_once_until_the_walk_changes():
+    p, player, plain, swings = _players()
+    swing = p.phases[swings[1]]
+    t = swing.start + 0.1
+    first = player.reference(t)
+    assert player.reference(t) is first and player.reference(t, shifted=False) is not first
+    player.shift_rest(t, np.array([0.04, 0.0]), min_time_left=0.2)
+    shifted = player.reference(t + 0.2)
+    assert shifted is not plain.reference(t + 0.2) and shifted.com[0] > plain.reference(t + 0.2).com[0]
+    player.shift_rest(t, np.array([0.08, 0.0]), min_time_left=0.2)   # a new delta: computed again
+    assert player.reference(t + 0.2).com[0] > shifted.com[0]
+    before = player.reference(t + 0.2)
+    player.adjust_step(t + 0.1, np.array([0.0, 0.05]), math.sqrt(9.81 / PARAMS.cog_height))
+    assert player.reference(t + 0.2).com[1] > before.com[1]
+    assert player.reference(t + 0.2, shifted=False).com == pytest.approx(plain.reference(t + 0.2).com)

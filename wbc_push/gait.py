@@ -259,6 +259,9 @@ class GaitPlayer:
         self.swing_height = swing_height
         self.shift: WalkShift | None = None
         self.adjustments: list[StepAdjustment] = []
+        # the last reference per `shifted`, with what it was computed from: a tick asks for the same one
+        # several times (following the pattern, judging a push, the step adjustment)
+        self._last: dict[bool, tuple[float, WalkShift | None, int, GaitReference]] = {}
 
     def adjust_step(self, t: float, delta: np.ndarray, omega: float) -> StepAdjustment | None:
         """Move the footstep of the swing under way at `t` (and every later one) by `delta`, with the COG
@@ -300,7 +303,18 @@ class GaitPlayer:
         return s, ds / span, dds / span**2
 
     def reference(self, t: float, shifted: bool = True) -> GaitReference:
-        """What the pattern asks for at `t`; with `shifted` False, ignoring `shift` (the plan as made)."""
+        """What the pattern asks for at `t`; with `shifted` False, ignoring `shift` and the adjustments (the
+        plan as made). Asked again for the same `t` with no new shift or adjustment, the same object (its
+        arrays are shared: read them, do not modify them)."""
+        shift, n = (self.shift, len(self.adjustments)) if shifted else (None, 0)
+        last = self._last.get(shifted)
+        if last is not None and last[0] == t and last[1] is shift and last[2] == n:
+            return last[3]
+        ref = self._reference(t, shifted)
+        self._last[shifted] = (t, shift, n, ref)
+        return ref
+
+    def _reference(self, t: float, shifted: bool) -> GaitReference:
         p = self.pattern
         tr = t - self.t0
         k = p.index(tr)
