@@ -107,6 +107,65 @@ def test_wrench_observer_recovers_a_known_wrench_on_the_static_model(g1):
     assert estimate == pytest.approx(known, abs=1e-4)
 
 
+def _near_straight_right_knee(g1):
+    """Model terms with the right leg straightened (knee 0.01 rad: a long step's swing leg), and the torques
+    of the left foot carrying the robot's weight while the right carries nothing."""
+    frames = tuple(f.sole_frame for f in g1.feet)
+    q = standing_configuration(g1)
+    for joint, angle in (("right_knee_joint", 0.01), ("right_hip_pitch_joint", 0.0), ("right_ankle_pitch_joint", 0.0)):
+        q[7 + g1.joint_names.index(joint)] = angle
+    terms = compute_model_terms(g1.model, g1.model.createData(), q, np.zeros(g1.model.nv), frames, ())
+    jac = [terms.contacts[f].jacobian for f in frames]
+    known = np.array([[0.0, 0.0, g1.total_mass * G, 0.0, 0.0, 0.0], np.zeros(6)])
+    tau = terms.nonlinear[6:] - sum(J[:, 6:].T @ f for J, f in zip(jac, known, strict=True))
+    return terms, jac, known, tau
+
+
+def test_wrench_observer_damps_a_near_singular_leg(g1, tasks):
+    """Torque noise of the simulated sensors (0.3 N m) through a near-singular leg: hundreds of newtons with the
+    plain damped solve, tens with the task file's selective damping; the healthy defaults stay exact."""
+    e = tasks.estimation
+    terms, jac, known, tau = _near_straight_right_knee(g1)
+    assert np.linalg.svd(jac[1][:, 6:], compute_uv=False).min() < 0.005   # near singular
+    errors = {}
+    for name, (value, damping) in {"plain": (0.0, 0.0),
+                                   "selective": (e.wrench_singular_value, e.wrench_singular_damping)}.items():
+        worst = 0.0
+        for seed in range(20):
+            observer = JointTorqueWrenchObserver(g1.n_joints, 0.002, 1e6, e.wrench_damping, value, damping)
+            noise = 0.3 * np.random.default_rng(seed).standard_normal(g1.n_joints)
+            worst = max(worst, float(np.abs(observer.update(terms, tau + noise, jac) - known).max()))
+        errors[name] = worst
+    assert errors["plain"] > 200.0 and errors["selective"] < 30.0, errors
+    # healthy legs (the standing posture): the selective damping leaves the solve as it was
+    frames = tuple(f.sole_frame for f in g1.feet)
+    q = standing_configuration(g1)
+    terms = compute_model_terms(g1.model, g1.model.createData(), q, np.zeros(g1.model.nv), frames, ())
+    jac = [terms.contacts[f].jacobian for f in frames]
+    known = np.array([[5.0, -3.0, 140.0, 1.5, -2.0, 0.3], [-4.0, 2.0, 180.0, -1.0, 3.0, -0.2]])
+    tau = terms.nonlinear[6:] - sum(J[:, 6:].T @ f for J, f in zip(jac, known, strict=True))
+    observer = JointTorqueWrenchObserver(g1.n_joints, 0.002, 1e6, e.wrench_damping, e.wrench_singular_value,
+                                         e.wrench_singular_damping)
+    plain = JointTorqueWrenchObserver(g1.n_joints, 0.002, 1e6, e.wrench_damping)
+    selective = observer.update(terms, tau, jac)
+    assert selective == pytest.approx(plain.update(terms, tau, jac), abs=1e-9)
+    assert selective == pytest.approx(known, abs=0.1)   # (λ₀ = 1e-6 alone: 0.02 N off)
+
+
+def test_wrench_observer_keeps_its_last_wrench_for_an_implausible_reading(g1):
+    terms, jac, known, tau = _near_straight_right_knee(g1)
+    weight = g1.total_mass * G
+    observer = JointTorqueWrenchObserver(g1.n_joints, 0.002, 1e6, 1e-9, max_normal_force=3.0 * weight)
+    first = observer.update(terms, tau, jac)
+    assert first == pytest.approx(known, abs=1.0) and observer.rejected == 0
+    spike = tau.copy()
+    spike[g1.joint_names.index("left_knee_joint")] += 2000.0   # an impact's finite-difference artefact
+    assert observer.update(terms, spike, jac)[0] == pytest.approx(first[0]) and observer.rejected >= 1
+    plain = JointTorqueWrenchObserver(g1.n_joints, 0.002, 1e6, 1e-9)
+    plain.update(terms, tau, jac)
+    assert abs(plain.update(terms, spike, jac)[0, 2]) > 3.0 * weight   # what it replaces
+
+
 def test_ankle_ft_reading_is_compensated_for_the_foot_weight():
     measured = np.array([0.0, 0.0, 160.0, 0.0, 0.0, 0.0])
     ground = ground_wrench_from_ankle_ft(measured, 0.6, np.array([0.02, 0.0, 0.02]), np.eye(3))

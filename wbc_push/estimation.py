@@ -91,10 +91,27 @@ class JointTorqueWrenchObserver:
     the foot wrenches, and each leg's six joints see only their own foot (a square, well-conditioned block
     away from a stretched knee). Solved by damped least squares, then low-pass filtered (first order,
     cut-off from the task file). Wrenches are in each sole frame, moments about its origin.
+
+    Near a singular leg (a knee stretched straight, as a long step's swing leg passes through) the wrench
+    along the lost direction is not observable: the plain solve multiplies the torque and finite-difference
+    noise there by up to 1/(2√λ) (with λ = 1e-6: 10⁵ N seen on a swinging foot, which then anchored the
+    kinematics). So the damping is selective (Maciejewski-Klein): on JJᵀ = V diag(σ²) Vᵀ,
+    f = V diag(1 / (σ² + λ(σ))) Vᵀ J g with λ(σ) = λ₀ + λ_s max(0, 1 − σ²/ε²): healthy directions keep λ₀,
+    directions with σ < ε are damped up to λ_s (the gain along them stays below 1/(2√λ_s)).
+
+    An impact (a stance foot slapping down) jumps the joint velocities within a tick; the finite-difference
+    v̇ then puts thousands of newtons on both feet for a few ticks (±4 kN seen, their sum near the weight).
+    A foot whose raw normal force is beyond ±`max_normal_force` keeps its last filtered wrench for that
+    tick instead; `rejected` counts such foot-ticks.
     """
 
-    def __init__(self, n_joints: int, period: float, cutoff_hz: float, damping: float) -> None:
+    def __init__(self, n_joints: int, period: float, cutoff_hz: float, damping: float,
+                 singular_value: float = 0.0, singular_damping: float = 0.0,
+                 max_normal_force: float = math.inf) -> None:
         self.n_joints, self.period, self.damping = n_joints, period, damping
+        self.singular_value_sq, self.singular_damping = singular_value * singular_value, singular_damping
+        self.max_normal_force = max_normal_force
+        self.rejected = 0
         self.alpha = 1.0 - np.exp(-2.0 * np.pi * cutoff_hz * period)
         self._v_prev: np.ndarray | None = None
         self._wrenches: np.ndarray | None = None
@@ -120,17 +137,24 @@ class JointTorqueWrenchObserver:
         for i, jac in enumerate(jacobians):
             J[6 * i: 6 * (i + 1)] = jac[:, -n:]
         JJt = J @ J.T
-        JJt.flat[:: JJt.shape[0] + 1] += self.damping
         rhs = J @ generalised
-        # LAPACK's Cholesky solve directly: numpy's solve wrapper costs several times the 12x12 solve itself
-        _, solution, info = lapack.dposv(JJt, rhs)
-        if info != 0:  # not positive definite (no damping and a singular leg): least squares instead
-            solution = np.linalg.lstsq(JJt, rhs, rcond=None)[0]
+        # LAPACK directly: numpy's wrappers cost several times these 12x12 problems themselves
+        eigenvalues, vectors, info = lapack.dsyevd(JJt)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"wrench observer: eigen-decomposition failed (LAPACK info {info})")
+        damping = self.damping
+        if self.singular_value_sq > 0.0:
+            damping = damping + self.singular_damping * np.maximum(1.0 - eigenvalues / self.singular_value_sq, 0.0)
+        solution = vectors @ ((vectors.T @ rhs) / (np.maximum(eigenvalues, 0.0) + damping))
         raw = solution.reshape(len(jacobians), 6)
+        implausible = np.abs(raw[:, 2]) > self.max_normal_force
         if self._wrenches is None:
-            self._wrenches = raw
+            self._wrenches = np.where(implausible[:, None], 0.0, raw)
         else:
+            if implausible.any():
+                raw[implausible] = self._wrenches[implausible]
             self._wrenches = self._wrenches + self.alpha * (raw - self._wrenches)
+        self.rejected += int(implausible.sum())
         return self._wrenches.copy()
 
 
@@ -300,7 +324,9 @@ class StateEstimator:
         self.contacts = ContactDetector(self.feet, config.contact_on_fraction * weight,
                                         config.contact_off_fraction * weight)
         self.observer = JointTorqueWrenchObserver(robot.n_joints, period, config.wrench_cutoff_hz,
-                                                  config.wrench_damping)
+                                                  config.wrench_damping, config.wrench_singular_value,
+                                                  config.wrench_singular_damping,
+                                                  config.wrench_max_normal_fraction * weight)
         self.kalman = CogKalmanFilter(period, robot.nominal_cog_height, config.process_cov, config.sensor_cov)
         self._acc_alpha = 1.0 - np.exp(-2.0 * np.pi * config.acceleration_cutoff_hz * period)
         self._friction_alpha = 1.0 - math.exp(-period / config.slip_friction_time)
@@ -409,7 +435,11 @@ class StateEstimator:
         total = sum(loads)
         self._load_share = [load / total for load in loads] if total > 1e-6 else [1.0 / len(loads)] * len(loads)
         stance = self.contacts.update(dict(zip(self.feet, normal_forces, strict=True)))
-        stance = tuple(f for f in stance if f not in lifting) or stance
+        # A foot felt only on the foot being lifted: the stance foot does not vanish in a tick while the plan
+        # has it carry the robot (an impact's observer noise reads it off for a tick: anchoring the base on
+        # the swinging foot then moved the estimate 12 cm); it stays the anchor.
+        planted = tuple(f for f in self.stance if f not in lifting)
+        stance = tuple(f for f in stance if f not in lifting) or planted or stance
         if stance:
             for i, f in enumerate(self.feet):
                 if f in stance and f not in self.stance:

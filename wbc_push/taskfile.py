@@ -84,6 +84,9 @@ class EstimationConfig:
     sensor_cov: np.ndarray        # R, 3x3 over (x_COG, x_ZMP, ẍ_COG) measurements
     wrench_cutoff_hz: float
     wrench_damping: float
+    wrench_singular_value: float      # leg Jacobian singular values below this are damped ...
+    wrench_singular_damping: float    # ... up to this (selective damped least squares)
+    wrench_max_normal_fraction: float # an observed foot normal force beyond this many robot weights is rejected
     contact_on_fraction: float    # of the robot's weight
     contact_off_fraction: float
     acceleration_cutoff_hz: float  # low-pass on the IMU's horizontal acceleration (push sensing)
@@ -291,6 +294,9 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         process_cov=covariances["Q"], sensor_cov=covariances["R"],
         wrench_cutoff_hz=e.number("wrench_cutoff_hz", low=0.1, high=1000.0),
         wrench_damping=e.number("wrench_damping", low=0.0),
+        wrench_singular_value=e.number("wrench_singular_value", low=0.0, high=10.0),
+        wrench_singular_damping=e.number("wrench_singular_damping", low=0.0, high=10.0),
+        wrench_max_normal_fraction=e.number("wrench_max_normal_fraction_of_weight", low=0.1, high=1000.0),
         contact_on_fraction=on, contact_off_fraction=off,
         acceleration_cutoff_hz=e.number("acceleration_cutoff_hz", low=0.1, high=1000.0),
         warmup_s=e.number("warmup_s", low=0.0, high=10.0),
