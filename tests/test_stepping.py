@@ -90,6 +90,23 @@ def test_lateral_only_retarget_keeps_the_landing_x():
     assert full.target_centre[0] != pytest.approx(step.target_centre[0])
 
 
+def test_a_step_with_its_own_width_keeps_it_at_any_length_and_when_retargeted():
+    omega = math.sqrt(G / 0.66)
+    offsets = {"left": np.zeros(2), "right": np.zeros(2)}
+    sc = StepController(omega, StepLimits(0.4, 0.16, 0.45, 0.08, 0.17, 0.25), 0.35, offsets)
+    soles = {"left": np.array([0.3, 0.12, 0.0]), "right": np.array([0.0, -0.12, 0.0])}
+    com, velocity = np.array([0.3, 0.1, 0.66]), np.zeros(3)   # at rest, inside the left foot: ξ_td beside it
+    band = sc.plan(0.0, com, velocity, soles, swing="right")
+    wide = sc.plan(0.0, com, velocity, soles, swing="right", min_width=0.237)
+    assert 0.12 - band.target_centre[1] == pytest.approx(0.16)
+    assert 0.12 - wide.target_centre[1] == pytest.approx(0.237) and wide.min_width == 0.237
+    # a long step would have the band's 8 cm; this one keeps its width, also when its landing follows ξ
+    moving = np.array([1.0, 0.0, 0.0])
+    assert 0.12 - sc.plan(0.0, com, moving, soles, swing="right").target_centre[1] == pytest.approx(0.08)
+    retargeted = sc.retarget(wide, 0.1, com, moving, soles["left"])
+    assert retargeted.target_centre[0] > 0.6 and 0.12 - retargeted.target_centre[1] == pytest.approx(0.237)
+
+
 def test_the_swing_foot_is_the_one_whose_step_captures():
     """Wide stance, the COG over the left foot, ξ a little behind the support and left of the middle: the
     side rule alone lifts the left foot (ξ_td about the right foot is out of reach, 0.4 m beyond the widest
@@ -177,3 +194,21 @@ def test_a_stance_side_walking_push_moves_the_next_landing_toward_it(g1, tasks):
     for a in gait.adjustments:   # every adjustment within the width band
         outward = (1.0 if gait.pattern.phases[a.phase_index].swing == "left" else -1.0) * a.delta[1]
         assert st.min_width - g.step_width - 1e-9 <= outward <= st.max_width - g.step_width + 1e-9
+
+
+def test_the_far_foot_follows_a_long_standing_capture_step(g1, tasks):
+    # Pushed forward at 0.6 m/s (82 % of the 1-step bound), the first capture step lands at the step limit.
+    # Left behind, the rear foot rocked onto its toe, was dragged and the robot fell back; now it steps too.
+    # (With sensor noise, seed 1: an impact during that step read the stance foot off for a tick, and the base
+    # was anchored on the swinging foot, a 12 cm COG error, until the estimator kept the planted foot.)
+    from wbc_push.sim.trial import PushRequest, TrialRun, TrialSpec
+
+    run = TrialRun(TrialSpec(push=PushRequest("pelvis", 0.0, 0.6, 0.1), seed=1, noise=True), g1, tasks,
+                   metrics=False)
+    result = run.finish()
+    assert result.recovered and not result.fell
+    steps = run.controller.capture_steps
+    assert steps[0].reason == "capture point outside the support" and len(steps) >= 2
+    assert steps[1].reason == "far foot of a long stance" and steps[1].swing == steps[0].stance
+    soles = run.sim.foot_positions()
+    assert abs(soles[0, 0] - soles[1, 0]) <= tasks.stepping.closing_beyond   # ends with the feet side by side

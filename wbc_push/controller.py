@@ -469,6 +469,11 @@ class PushRecoveryController:
                     recent = since_landing < 2.0 * self.tasks.stepping.cooldown
                     self.capture = sc.plan(est.t, est.com, est.com_velocity, soles,
                                            swing=last.stance if recent else None)
+            elif self.gait is None and self._walk_request is None and len(self.planned_stance) == 2:
+                closing = self._closing_swing(est, sc, soles)
+                if closing is not None:
+                    self.capture = sc.plan(est.t, est.com, est.com_velocity, soles, swing=closing,
+                                           reason="far foot of a long stance", min_width=self.tasks.gait.step_width)
             if self.capture is not None:
                 self.capture_steps.append(self.capture)
                 self._rest_since = None
@@ -525,6 +530,26 @@ class PushRecoveryController:
             elif est.t - self._rest_since >= self.tasks.stepping.rest_time:
                 self.walk(self._resume_steps)
                 self._resume_steps = 0
+
+    def _closing_swing(self, est: EstimatedState, sc: StepController, soles: dict[str, np.ndarray]) -> str | None:
+        """After a long capture step from standing, the foot to lift next, or None.
+
+        In a stance split along the heading by more than `closing_step_beyond_m`, the foot farther from the
+        capture point carries little and its leg is near its range: left there, it rocks onto its toe and is
+        dragged, and it holds the COG back from the other foot. `closing_step_after_s` after the landing it
+        lifts and steps to the capture point about the other foot (beside that foot when the COG has come
+        to rest over it; a second capture step when it has not)."""
+        st = self.tasks.stepping
+        last = self.capture_steps[-1] if self.capture_steps else None
+        # (a step that replaced a walking swing lands in line with the COG: the walk resumes from it)
+        if last is None or last.planned_centre is not None \
+                or est.t - (last.start_time + last.duration) < st.closing_after:
+            return None
+        centres = {f: soles[f][:2] + sc.sole_offsets[f] for f in soles}
+        if abs(float(self._heading[:2, 0] @ (centres["left"] - centres["right"]))) <= st.closing_beyond:
+            return None
+        xi = sc.capture_point(est.com, est.com_velocity)
+        return max(centres, key=lambda f: float(np.linalg.norm(centres[f] - xi)))
 
     def _adjust_lateral_step(self, est: EstimatedState, sc: StepController) -> None:
         """Sideways footstep adjustment of a walk (the DCM's answer to an error the ankle cannot take back):

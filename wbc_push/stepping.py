@@ -114,6 +114,8 @@ class CaptureStep:
     target_centre: np.ndarray     # sole centre (x, y) at landing
     reason: str
     planned_centre: np.ndarray | None = None   # where the walking pattern had this foot land, if walking
+    min_width: float | None = None             # this step's lateral minimum at any fore-aft distance (None: the
+                                               # limits' band)
 
     @property
     def extension(self) -> float | None:
@@ -188,22 +190,28 @@ class StepController:
                                     step.start_time + step.duration - t)
         if lateral_only:
             target = np.array([step.target_centre[0], target[1]])
-        landing, end = self._landing(target, stance_centre, step.swing)
+        landing, end = self._landing(target, stance_centre, step.swing, step.min_width)
         return dataclasses.replace(step, target=end, target_centre=landing)
 
-    def _landing(self, target: np.ndarray, stance_centre: np.ndarray, swing: str) -> tuple[np.ndarray, np.ndarray]:
-        """Landing sole centre (x, y): the target (x, y) clamped to the limits; and the swing sole frame's end
-        point (x, y, 0) that puts the centre there."""
-        landing = limit_step(target, stance_centre, lateral_sign(swing), self.limits)
+    def _landing(self, target: np.ndarray, stance_centre: np.ndarray, swing: str,
+                 min_width: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Landing sole centre (x, y): the target (x, y) clamped to the limits (with `min_width` as the
+        lateral minimum throughout, if given); and the swing sole frame's end point (x, y, 0) that puts the
+        centre there."""
+        limits = self.limits if min_width is None else dataclasses.replace(self.limits, min_width=min_width,
+                                                                           long_min_width=None)
+        landing = limit_step(target, stance_centre, lateral_sign(swing), limits)
         offset = self.sole_offsets[swing]
         return landing, np.array([landing[0] - offset[0], landing[1] - offset[1], 0.0])
 
     def plan(self, t: float, com: np.ndarray, com_velocity: np.ndarray, soles: dict[str, np.ndarray],
              swing: str | None = None, reason: str = "capture point outside the support",
-             planned_centre: np.ndarray | None = None, duration: float | None = None) -> CaptureStep:
+             planned_centre: np.ndarray | None = None, duration: float | None = None,
+             min_width: float | None = None) -> CaptureStep:
         """A capture step now; `swing` forces the swing foot (a foot already in the air), else the foot
         whose step captures ξ_td best (see `choose_swing`). `duration`: the swing time (default the
-        configured step time; a swing already under way keeps what it has left)."""
+        configured step time; a swing already under way keeps what it has left). `min_width`: the step's
+        lateral minimum from the stance foot at any fore-aft distance (default: the limits' band)."""
         xi = self.capture_point(com, com_velocity)
         centres = {f: soles[f][:2] + self.sole_offsets[f] for f in soles}
         duration = self.step_time if duration is None else duration
@@ -211,6 +219,7 @@ class StepController:
             swing = self.choose_swing(xi, centres, duration)
         stance = other_foot(swing)
         landing, end = self._landing(delay_aware_target(xi, centres[stance], self.omega, duration), centres[stance],
-                                     swing)
+                                     swing, min_width)
         return CaptureStep(swing, stance, t, duration, soles[swing].copy(), end, landing, reason,
-                           None if planned_centre is None else np.asarray(planned_centre, float)[:2].copy())
+                           None if planned_centre is None else np.asarray(planned_centre, float)[:2].copy(),
+                           min_width)
