@@ -211,4 +211,4 @@ def test_the_far_foot_follows_a_long_standing_capture_step(g1, tasks):
     assert steps[0].reason == "capture point outside the support" and len(steps) >= 2
     assert steps[1].reason == "far foot of a long stance" and steps[1].swing == steps[0].stance
     soles = run.sim.foot_positions()
-    assert abs(soles[0, 0] - soles[1, 0]) <= tasks.stepping.closing_beyond   # ends with the feet side by side
+    assert abs(soles[0, 0] - soles[1, 0]) <= tasks.stepping.far_foot_beyond   # ends with the feet side by side

@@ -470,9 +470,9 @@ class PushRecoveryController:
                     self.capture = sc.plan(est.t, est.com, est.com_velocity, soles,
                                            swing=last.stance if recent else None)
             elif self.gait is None and self._walk_request is None and len(self.planned_stance) == 2:
-                closing = self._closing_swing(est, sc, soles)
-                if closing is not None:
-                    self.capture = sc.plan(est.t, est.com, est.com_velocity, soles, swing=closing,
+                far_foot = self._far_foot_swing(est, sc, soles)
+                if far_foot is not None:
+                    self.capture = sc.plan(est.t, est.com, est.com_velocity, soles, swing=far_foot,
                                            reason="far foot of a long stance", min_width=self.tasks.gait.step_width)
             if self.capture is not None:
                 self.capture_steps.append(self.capture)
@@ -531,22 +531,22 @@ class PushRecoveryController:
                 self.walk(self._resume_steps)
                 self._resume_steps = 0
 
-    def _closing_swing(self, est: EstimatedState, sc: StepController, soles: dict[str, np.ndarray]) -> str | None:
+    def _far_foot_swing(self, est: EstimatedState, sc: StepController, soles: dict[str, np.ndarray]) -> str | None:
         """After a long capture step from standing, the foot to lift next, or None.
 
-        In a stance split along the heading by more than `closing_step_beyond_m`, the foot farther from the
+        In a stance split along the heading by more than `far_foot_step_beyond_m`, the foot farther from the
         capture point carries little and its leg is near its range: left there, it rocks onto its toe and is
-        dragged, and it holds the COG back from the other foot. `closing_step_after_s` after the landing it
+        dragged, and it holds the COG back from the other foot. `far_foot_step_after_s` after the landing it
         lifts and steps to the capture point about the other foot (beside that foot when the COG has come
         to rest over it; a second capture step when it has not)."""
         st = self.tasks.stepping
         last = self.capture_steps[-1] if self.capture_steps else None
         # (a step that replaced a walking swing lands in line with the COG: the walk resumes from it)
         if last is None or last.planned_centre is not None \
-                or est.t - (last.start_time + last.duration) < st.closing_after:
+                or est.t - (last.start_time + last.duration) < st.far_foot_after:
             return None
         centres = {f: soles[f][:2] + sc.sole_offsets[f] for f in soles}
-        if abs(float(self._heading[:2, 0] @ (centres["left"] - centres["right"]))) <= st.closing_beyond:
+        if abs(float(self._heading[:2, 0] @ (centres["left"] - centres["right"]))) <= st.far_foot_beyond:
             return None
         xi = sc.capture_point(est.com, est.com_velocity)
         return max(centres, key=lambda f: float(np.linalg.norm(centres[f] - xi)))

@@ -154,9 +154,8 @@ class SteppingConfig:
                                   # point's deviation from the plan, measured for this long after detection
     adjust_after: float           # walking: this long into a swing, a sideways DCM error moves the landing ...
     adjust_tolerance: float       # ... when it exceeds this
-    closing_beyond: float         # standing: feet split along the heading by more than this after a capture step ...
-    closing_after: float          # ... this long after its landing: the COG moves onto the foot nearer the capture
-    closing_margin: float         # point; once that point is this far inside its sole, the other foot closes up
+    far_foot_beyond: float        # standing: feet split along the heading by more than this after a capture step ...
+    far_foot_after: float         # ... this long after its landing: the foot farther from the capture point steps
 
 
 @dataclass(frozen=True)
@@ -359,9 +358,8 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         extension_window=st.number("extension_window_s", low=0.0, high=5.0),
         adjust_after=st.number("adjust_after_s", low=0.0, high=5.0),
         adjust_tolerance=st.number("adjust_tolerance_m", low=0.0, high=1.0),
-        closing_beyond=st.number("closing_step_beyond_m", low=0.0, high=5.0),
-        closing_after=st.number("closing_step_after_s", low=0.0, high=10.0),
-        closing_margin=st.number("closing_step_margin_m", low=-1.0, high=1.0),
+        far_foot_beyond=st.number("far_foot_step_beyond_m", low=0.0, high=5.0),
+        far_foot_after=st.number("far_foot_step_after_s", low=0.0, high=10.0),
     )
     if not stepping.min_width < stepping.max_width:
         raise ConfigError(path, "stepping.max_width_m", f"a number above min_width_m ({stepping.min_width})",
