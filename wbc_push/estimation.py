@@ -126,6 +126,28 @@ class JointTorqueWrenchObserver:
             buffer = self._J = np.empty((6 * n_feet, self.n_joints))
         return buffer
 
+    def _solve(self, JJt: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """(JJᵀ + λ(σ)) f = J g with the selective damping (LAPACK directly: numpy's wrappers cost several
+        times these 12x12 problems themselves). Usually no direction is near singular: the Cholesky factor
+        of JJᵀ + λ₀ I bounds the smallest eigenvalue from below by 1 / trace((JJᵀ + λ₀ I)⁻¹) = 1 / ‖L⁻¹‖²_F;
+        at or above ε² the plain damped solve is the same answer, without the eigen-decomposition."""
+        damped = JJt.copy()
+        damped.flat[:: damped.shape[0] + 1] += self.damping
+        factor, info = lapack.dpotrf(damped, lower=1)
+        if info == 0:
+            if self.singular_value_sq <= 0.0:
+                return lapack.dpotrs(factor, rhs, lower=1)[0]
+            inverse, info = lapack.dtrtri(factor, lower=1)
+            if info == 0 and float(np.vdot(inverse, inverse)) * self.singular_value_sq <= 1.0:
+                return lapack.dpotrs(factor, rhs, lower=1)[0]
+        eigenvalues, vectors, info = lapack.dsyevd(JJt)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"wrench observer: eigen-decomposition failed (LAPACK info {info})")
+        damping = self.damping
+        if self.singular_value_sq > 0.0:
+            damping = damping + self.singular_damping * np.maximum(1.0 - eigenvalues / self.singular_value_sq, 0.0)
+        return vectors @ ((vectors.T @ rhs) / (np.maximum(eigenvalues, 0.0) + damping))
+
     def update(self, terms: ModelTerms, tau_measured: np.ndarray, jacobians: list[np.ndarray]) -> np.ndarray:
         n = self.n_joints
         v = terms.v
@@ -138,15 +160,7 @@ class JointTorqueWrenchObserver:
             J[6 * i: 6 * (i + 1)] = jac[:, -n:]
         JJt = J @ J.T
         rhs = J @ generalised
-        # LAPACK directly: numpy's wrappers cost several times these 12x12 problems themselves
-        eigenvalues, vectors, info = lapack.dsyevd(JJt)
-        if info != 0:
-            raise np.linalg.LinAlgError(f"wrench observer: eigen-decomposition failed (LAPACK info {info})")
-        damping = self.damping
-        if self.singular_value_sq > 0.0:
-            damping = damping + self.singular_damping * np.maximum(1.0 - eigenvalues / self.singular_value_sq, 0.0)
-        solution = vectors @ ((vectors.T @ rhs) / (np.maximum(eigenvalues, 0.0) + damping))
-        raw = solution.reshape(len(jacobians), 6)
+        raw = self._solve(JJt, rhs).reshape(len(jacobians), 6)
         implausible = np.abs(raw[:, 2]) > self.max_normal_force
         if self._wrenches is None:
             self._wrenches = np.where(implausible[:, None], 0.0, raw)
