@@ -152,6 +152,18 @@ def test_wrench_observer_damps_a_near_singular_leg(g1, tasks):
     assert selective == pytest.approx(known, abs=0.1)   # (λ₀ = 1e-6 alone: 0.02 N off)
 
 
+def test_wrench_observer_without_damping_on_a_straight_leg_stays_finite(g1):
+    terms, jac, known, tau = _near_straight_right_knee(g1)
+    frames = tuple(f.sole_frame for f in g1.feet)
+    q = terms.q.copy()
+    q[7 + g1.joint_names.index("right_knee_joint")] = 0.0     # exactly straight: JJᵀ is singular
+    terms = compute_model_terms(g1.model, g1.model.createData(), q, np.zeros(g1.model.nv), frames, ())
+    jac = [terms.contacts[f].jacobian for f in frames]
+    tau = terms.nonlinear[6:] - sum(J[:, 6:].T @ f for J, f in zip(jac, known, strict=True))
+    estimate = JointTorqueWrenchObserver(g1.n_joints, 0.002, 1e6, 0.0).update(terms, tau, jac)
+    assert np.all(np.isfinite(estimate)) and estimate[0] == pytest.approx(known[0], abs=1.0)
+
+
 def test_wrench_observer_keeps_its_last_wrench_for_an_implausible_reading(g1):
     terms, jac, known, tau = _near_straight_right_knee(g1)
     weight = g1.total_mass * G

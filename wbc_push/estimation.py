@@ -146,7 +146,10 @@ class JointTorqueWrenchObserver:
         damping = self.damping
         if self.singular_value_sq > 0.0:
             damping = damping + self.singular_damping * np.maximum(1.0 - eigenvalues / self.singular_value_sq, 0.0)
-        return vectors @ ((vectors.T @ rhs) / (np.maximum(eigenvalues, 0.0) + damping))
+        denominator = np.maximum(eigenvalues, 0.0) + damping
+        # (no damping at all and an exactly singular leg: its lost direction gets nothing, as least squares would)
+        gain = np.divide(1.0, denominator, out=np.zeros_like(denominator), where=denominator > 1e-12)
+        return vectors @ ((vectors.T @ rhs) * gain)
 
     def update(self, terms: ModelTerms, tau_measured: np.ndarray, jacobians: list[np.ndarray]) -> np.ndarray:
         n = self.n_joints
