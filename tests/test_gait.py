@@ -142,6 +142,26 @@ def test_an_adjusted_step_lands_moved_and_the_rest_of_the_walk_with_it():
     assert player.reference(p.duration - 0.01, shifted=False).com == pytest.approx(p.com[-1], abs=1e-3)
 
 
+def test_a_landing_off_its_plan_moves_the_zmp_under_the_foot_and_the_rest_of_the_walk():
+    p, player, plain, swings = _players()
+    omega = math.sqrt(9.81 / PARAMS.cog_height)
+    assert player.correct_landing(p.phases[swings[0]].start + 0.1, np.array([0.0, 0.02]), omega) is None
+    swing = p.phases[swings[1]]
+    t = swing.start + swing.duration + 0.002        # the tick after the landing
+    delta = np.array([0.005, 0.02])
+    adj = player.correct_landing(t, delta, omega)
+    assert adj is not None and adj.phase_index == swings[1] and adj.t0 == adj.t1
+    # no jump in the COG reference; the ZMP's is under the foot where it landed from the next instant on
+    assert player.reference(t).com == pytest.approx(plain.reference(t).com, abs=1e-9)
+    assert player.reference(t + 1e-3).com == pytest.approx(plain.reference(t + 1e-3).com, abs=1e-4)
+    assert player.reference(t + 1e-3).zmp == pytest.approx(plain.reference(t + 1e-3).zmp + delta)
+    for i in swings[2:]:                              # every later footstep lands moved
+        ph = p.phases[i]
+        end = ph.start + ph.duration - 1e-6
+        assert player.reference(end).swing_position[:2] == pytest.approx(ph.swing_to[:2] + delta, abs=1e-4)
+    assert player.reference(p.duration - 0.01).com == pytest.approx(p.com[-1] + delta, abs=2e-3)
+
+
 def test_swing_trajectory_lifts_off_and_lands_at_rest():
     a, b = np.array([0.0, 0.1, 0.0]), np.array([0.3, 0.12, 0.0])
     for t, pos_expected in ((0.0, a), (0.5, b)):

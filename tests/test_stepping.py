@@ -212,3 +212,22 @@ def test_the_far_foot_follows_a_long_standing_capture_step(g1, tasks):
     assert steps[1].reason == "far foot of a long stance" and steps[1].swing == steps[0].stance
     soles = run.sim.foot_positions()
     assert abs(soles[0, 0] - soles[1, 0]) <= tasks.stepping.far_foot_beyond   # ends with the feet side by side
+
+
+def test_a_walk_whose_foot_lands_beside_its_plan_moves_the_rest_of_the_walk(g1, tasks):
+    # Pushed toward the stance foot at the start of the right single support (0.075 m/s, sensor noise, seed 1),
+    # the step adjustments moved the last steps 17 cm outward and the last stance foot landed 2 cm inside its
+    # planned place; the ZMP reference stayed on the plan, at the edge of the G1's narrow sole, the COG came to
+    # rest over that edge and fell out over it 1.7 s after the walk ended. The rest of the walk now moves with
+    # a foot that lands more than landing_tolerance_m off its plan.
+    from wbc_push.sim.trial import PushRequest, TrialRun, TrialSpec
+
+    spec = TrialSpec(gait="walk", steps=4, phase=0.5, push=PushRequest("pelvis", 270.0, 0.075, 0.1), seed=1,
+                     noise=True)
+    run = TrialRun(spec, g1, tasks, metrics=False)
+    run.run_until_push()
+    gait = run.controller.gait
+    result = run.finish()
+    assert result.recovered and not result.fell
+    corrections = [a for a in gait.adjustments if a.t0 == a.t1]
+    assert corrections and all(math.hypot(*a.delta) > tasks.gait.landing_tolerance for a in corrections)

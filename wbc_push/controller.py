@@ -137,6 +137,7 @@ class PushRecoveryController:
         self._targets_set = False
         self.last_info: TickInfo | None = None
         self.gait: GaitPlayer | None = None
+        self._swinging: tuple[str, np.ndarray] | None = None   # the walking swing foot and its planned landing
         self.capture: CaptureStep | None = None
         self.step_controller: StepController | None = None
         self.capture_steps: list[CaptureStep] = []
@@ -199,8 +200,13 @@ class PushRecoveryController:
             self._start_walking(est)    # (from both feet on the ground, where both soles are known)
         self._pattern_zmp = None
         if self.gait is None:
+            self._swinging = None
             return None
         ref = self.gait.reference(est.t)
+        if self._swinging is not None and ref.swing != self._swinging[0]:
+            self._correct_landing(est, *self._swinging)
+            ref = self.gait.reference(est.t)
+        self._swinging = (ref.swing, ref.swing_position[:2].copy()) if ref.swing is not None else None
         self._pattern_zmp = ref.zmp
         z = self.qp.com.target[2]
         self.qp.com.set_target(np.array([*ref.com, z]), np.array([*ref.com_velocity, 0.0]),
@@ -214,6 +220,15 @@ class PushRecoveryController:
         if ref.finished:
             self.gait = None
         return ref.zmp_rate
+
+    def _correct_landing(self, est: EstimatedState, foot: str, planned: np.ndarray) -> None:
+        """A walking swing has just ended: a foot that landed more than `landing_tolerance_m` off its planned
+        place moves the rest of the walk with it (`GaitPlayer.correct_landing`): the ZMP reference would
+        otherwise stay on the planned place, outside a narrow sole that landed 2 cm beside it."""
+        sole = next(f.sole_frame for f in self.robot.feet if f.name == foot)
+        delta = est.terms.contacts[sole].translation[:2] - planned
+        if math.hypot(*delta) > self.tasks.gait.landing_tolerance:
+            self.gait.correct_landing(est.t, delta, self.omega)
 
     def _set_targets(self, est: EstimatedState, terms_rotation: np.ndarray) -> None:
         centres = []

@@ -276,6 +276,20 @@ class GaitPlayer:
                 return adjustment
         return None
 
+    def correct_landing(self, t: float, delta: np.ndarray, omega: float) -> StepAdjustment | None:
+        """The footstep of the swing that landed last before `t` is `delta` off its plan: it and every later
+        footstep move by `delta`, as a `StepAdjustment` decided at its landing (t0 = t1 = t: the ZMP reference
+        moves under the foot where it is, the COG's follows, δc = 1 − e^{−ω (t − t1)}, continuous in position).
+        None when no swing has landed yet."""
+        tr = t - self.t0
+        landed = [i for i, phase in enumerate(self.pattern.phases)
+                  if phase.swing is not None and phase.start + phase.duration <= tr + 1e-9]
+        if not landed:
+            return None
+        adjustment = StepAdjustment(landed[-1], tr, tr, np.asarray(delta, float), omega)
+        self.adjustments.append(adjustment)
+        return adjustment
+
     def shift_rest(self, t: float, delta: np.ndarray, min_time_left: float) -> WalkShift | None:
         """Move the rest of the walk by `delta`: the first swing that lands at least `min_time_left` after
         `t` lands `delta` further, every later footstep with it, and the COG and ZMP references follow,

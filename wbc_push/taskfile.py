@@ -129,6 +129,7 @@ class GaitConfig:
     initial_double_support: float
     final_double_support: float
     initial_hold: float
+    landing_tolerance: float      # a walking foot that lands farther than this from its plan moves the rest of the walk
 
 
 @dataclass(frozen=True)
@@ -335,6 +336,7 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         initial_double_support=gs.number("initial_double_support_s", low=0.1, high=20.0),
         final_double_support=gs.number("final_double_support_s", low=0.1, high=20.0),
         initial_hold=gs.number("initial_hold_s", low=0.0, high=20.0),
+        landing_tolerance=gs.number("landing_tolerance_m", low=0.0, high=1.0),
     )
     st = root.section("stepping")
     stepping = SteppingConfig(
