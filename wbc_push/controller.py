@@ -225,8 +225,7 @@ class PushRecoveryController:
         """A walking swing has just ended: a foot that landed more than `landing_tolerance_m` off its planned
         place moves the rest of the walk with it (`GaitPlayer.correct_landing`): the ZMP reference would
         otherwise stay on the planned place, outside a narrow sole that landed 2 cm beside it."""
-        sole = next(f.sole_frame for f in self.robot.feet if f.name == foot)
-        delta = est.terms.contacts[sole].translation[:2] - planned
+        delta = est.terms.contacts[self.qp.feet[foot].sole_frame].translation[:2] - planned
         if math.hypot(*delta) > self.tasks.gait.landing_tolerance:
             self.gait.correct_landing(est.t, delta, self.omega)
 
@@ -560,7 +559,7 @@ class PushRecoveryController:
         if last is None or last.planned_centre is not None \
                 or est.t - (last.start_time + last.duration) < st.far_foot_after:
             return None
-        centres = {f: soles[f][:2] + sc.sole_offsets[f] for f in soles}
+        centres = sc.sole_centres(soles)
         if abs(float(self._heading[:2, 0] @ (centres["left"] - centres["right"]))) <= st.far_foot_beyond:
             return None
         xi = sc.capture_point(est.com, est.com_velocity)

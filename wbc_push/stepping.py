@@ -172,6 +172,10 @@ class StepController:
             return "left" if lateral > 0 else "right"
         return max(centres, key=lambda f: float(np.linalg.norm(centres[f] - xi)))
 
+    def sole_centres(self, soles: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Sole centres (x, y) of the feet whose sole frames are at `soles` (world)."""
+        return {f: soles[f][:2] + self.sole_offsets[f] for f in soles}
+
     def capture_point(self, com: np.ndarray, com_velocity: np.ndarray) -> np.ndarray:
         return com[:2] + com_velocity[:2] / self.omega
 
@@ -213,7 +217,7 @@ class StepController:
         configured step time; a swing already under way keeps what it has left). `min_width`: the step's
         lateral minimum from the stance foot at any fore-aft distance (default: the limits' band)."""
         xi = self.capture_point(com, com_velocity)
-        centres = {f: soles[f][:2] + self.sole_offsets[f] for f in soles}
+        centres = self.sole_centres(soles)
         duration = self.step_time if duration is None else duration
         if swing is None:
             swing = self.choose_swing(xi, centres, duration)
