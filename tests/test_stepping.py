@@ -209,7 +209,7 @@ def test_the_far_foot_follows_a_long_standing_capture_step(g1, tasks):
     assert result.recovered and not result.fell
     steps = run.controller.capture_steps
     assert steps[0].reason == "capture point outside the support" and len(steps) >= 2
-    assert steps[1].reason == "far foot of a long stance" and steps[1].swing == steps[0].stance
+    assert steps[1].reason == "far foot of a long or wide stance" and steps[1].swing == steps[0].stance
     soles = run.sim.foot_positions()
     assert abs(soles[0, 0] - soles[1, 0]) <= tasks.stepping.far_foot_beyond   # ends with the feet side by side
 
@@ -231,3 +231,29 @@ def test_a_walk_whose_foot_lands_beside_its_plan_moves_the_rest_of_the_walk(g1, 
     assert result.recovered and not result.fell
     corrections = [a for a in gait.adjustments if a.t0 == a.t1]
     assert corrections and all(math.hypot(*a.delta) > tasks.gait.landing_tolerance for a in corrections)
+
+
+def test_a_walk_resumes_from_a_wide_stance_only_once_the_far_foot_has_stepped_in(g1, tasks):
+    # Pushed toward the stance foot at the start of the right single support (0.075 m/s, sensor noise, seed 0),
+    # the capture step that replaced the next swing left the sole centres 29 cm apart. The left ankle roll
+    # reached its limit with the COG 3 cm short of the right foot, the resumed walk's first swing diverged
+    # sideways, its step adjustment widened that step again and a capture step replaced it, again and again:
+    # four capture steps, not recovered. Now the far foot first steps in to the gait's width.
+    from wbc_push.sim.trial import PushRequest, TrialRun, TrialSpec
+
+    spec = TrialSpec(gait="walk", steps=6, phase=0.5, push=PushRequest("pelvis", 270.0, 0.075, 0.1), seed=0,
+                     noise=True)
+    widths = []   # the feet's lateral distance when the walk resumes
+
+    def on_tick(sim) -> None:
+        if not widths and len(run.controller.capture_steps) == 2 and run.controller.gait is not None:
+            feet = sim.foot_positions()
+            widths.append(abs(feet[0, 1] - feet[1, 1]))
+
+    run = TrialRun(spec, g1, tasks, metrics=False, on_tick=on_tick)
+    result = run.finish()
+    assert result.recovered and not result.fell
+    steps = run.controller.capture_steps
+    assert len(steps) == 2 and steps[0].reason == "side push while walking"
+    assert steps[1].reason == "far foot of a long or wide stance" and steps[1].swing == steps[0].stance
+    assert widths and widths[0] <= tasks.stepping.resume_max_width

@@ -487,7 +487,8 @@ class PushRecoveryController:
                 far_foot = self._far_foot_swing(est, sc, soles)
                 if far_foot is not None:
                     self.capture = sc.plan(est.t, est.com, est.com_velocity, soles, swing=far_foot,
-                                           reason="far foot of a long stance", min_width=self.tasks.gait.step_width)
+                                           reason="far foot of a long or wide stance",
+                                           min_width=self.tasks.gait.step_width)
             if self.capture is not None:
                 self.capture_steps.append(self.capture)
                 self._rest_since = None
@@ -546,21 +547,27 @@ class PushRecoveryController:
                 self._resume_steps = 0
 
     def _far_foot_swing(self, est: EstimatedState, sc: StepController, soles: dict[str, np.ndarray]) -> str | None:
-        """After a long capture step from standing, the foot to lift next, or None.
+        """After a capture step, the foot to lift next (`far_foot_step_after_s` after the landing), or None.
 
-        In a stance split along the heading by more than `far_foot_step_beyond_m`, the foot farther from the
-        capture point carries little and its leg is near its range: left there, it rocks onto its toe and is
-        dragged, and it holds the COG back from the other foot. `far_foot_step_after_s` after the landing it
-        lifts and steps to the capture point about the other foot (beside that foot when the COG has come
-        to rest over it; a second capture step when it has not)."""
+        A long stance: after a capture step from standing the feet are split along the heading by more than
+        `far_foot_step_beyond_m`. The foot farther from the capture point carries little and its leg is near
+        its range: left there, it rocks onto its toe and is dragged, and it holds the COG back from the other
+        foot. A wide stance: a walk is to resume and the sole centres are more than `resume_max_width_m` apart
+        sideways; the far leg's ankle roll cannot keep its sole flat with the COG over the other foot, so the
+        walk's weight shift stops short and its first swing diverges sideways. Either way the foot farther
+        from the capture point steps to it about the other foot, at least the gait's step width beside it
+        (beside that foot when the COG has come to rest over it; a second capture step when it has not)."""
         st = self.tasks.stepping
         last = self.capture_steps[-1] if self.capture_steps else None
-        # (a step that replaced a walking swing lands in line with the COG: the walk resumes from it)
-        if last is None or last.planned_centre is not None \
-                or est.t - (last.start_time + last.duration) < st.far_foot_after:
+        if last is None or est.t - (last.start_time + last.duration) < st.far_foot_after:
             return None
         centres = sc.sole_centres(soles)
-        if abs(float(self._heading[:2, 0] @ (centres["left"] - centres["right"]))) <= st.far_foot_beyond:
+        split = centres["left"] - centres["right"]
+        # (a step that replaced a walking swing lands in line with the COG: the walk resumes from it)
+        long_stance = last.planned_centre is None \
+            and abs(float(self._heading[:2, 0] @ split)) > st.far_foot_beyond
+        wide_stance = self._resume_steps > 0 and abs(float(self._heading[:2, 1] @ split)) > st.resume_max_width
+        if not (long_stance or wide_stance):
             return None
         xi = sc.capture_point(est.com, est.com_velocity)
         return max(centres, key=lambda f: float(np.linalg.norm(centres[f] - xi)))
