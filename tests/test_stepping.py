@@ -257,3 +257,20 @@ def test_a_walk_resumes_from_a_wide_stance_only_once_the_far_foot_has_stepped_in
     assert len(steps) == 2 and steps[0].reason == "side push while walking"
     assert steps[1].reason == "far foot of a long or wide stance" and steps[1].swing == steps[0].stance
     assert widths and widths[0] <= tasks.stepping.resume_max_width
+
+
+def test_after_its_last_capture_step_the_robot_stands_over_the_middle_of_its_feet(g1, tasks):
+    # Pushed back at 0.75 m/s (sensor noise, seed 2), four capture steps took it 1.2 m back; the last landing
+    # left the COG target over the left foot, the right foot unloaded, and the robot tipped out over the left
+    # sole's outer edge 2.3 s later. The target now moves to the middle of the feet once the feet are side by side.
+    from wbc_push.sim.trial import PushRequest, TrialRun, TrialSpec
+
+    run = TrialRun(TrialSpec(push=PushRequest("pelvis", 180.0, 0.75, 0.1), seed=2, noise=True), g1, tasks,
+                   metrics=False)
+    result = run.finish()
+    assert result.recovered and not result.fell
+    assert len(run.controller.capture_steps) >= 2
+    feet = run.sim.foot_positions()[:, :2]
+    middle = feet.mean(axis=0)
+    lateral = run.controller._heading[:2, 1]
+    assert abs(float(lateral @ (run.sim.true_com()[:2] - middle))) < 0.02

@@ -142,6 +142,7 @@ class PushRecoveryController:
         self.step_controller: StepController | None = None
         self.capture_steps: list[CaptureStep] = []
         self._resume_steps = 0
+        self._landed: tuple[float, np.ndarray] | None = None   # last capture step's landing: time, COG target
         self._walk_steps_total = 0
         self._rest_since: float | None = None
         self._outside_since: float | None = None
@@ -189,6 +190,7 @@ class PushRecoveryController:
                                   g.initial_double_support, g.final_double_support, g.initial_hold,
                                   start_com=est.com[:2])
         self.gait = GaitPlayer(pattern, est.t, offsets, g.swing_height)
+        self._landed = None
         self._extension_since, self._extension_recorded = None, False
         self._walk_steps_total = self._walk_request
         self._steps_before_walk = self.steps_taken
@@ -492,6 +494,7 @@ class PushRecoveryController:
             if self.capture is not None:
                 self.capture_steps.append(self.capture)
                 self._rest_since = None
+                self._landed = None
         if self.capture is None and self.gait is not None and sc is not None:
             self._extend_walk(est, push, sc)
             self._adjust_lateral_step(est, sc)
@@ -531,20 +534,44 @@ class PushRecoveryController:
                 span = step.target_centre - stance_centre
                 share = float(np.clip((xi - stance_centre) @ span / max(float(span @ span), 1e-9), 0.0, 1.0))
                 self.qp.com.set_target(np.array([*(stance_centre + share * span), z]))
+                self._landed = (est.t, self.qp.com.target.copy())
                 self.planned_stance = tuple(f.name for f in self.robot.feet)
                 for task in self.qp.swing.values():
                     task.active = False
                 self.steps_taken += 1
                 self.capture = None
-        elif self._resume_steps > 0 and self.gait is None and self._walk_request is None:
-            at_rest = float(np.linalg.norm(est.com_velocity[:2])) < self.tasks.trial.rest_velocity
-            if not at_rest:
-                self._rest_since = None
-            elif self._rest_since is None:
-                self._rest_since = est.t
-            elif est.t - self._rest_since >= self.tasks.stepping.rest_time:
-                self.walk(self._resume_steps)
-                self._resume_steps = 0
+        elif self.gait is None and self._walk_request is None:
+            if self._landed is not None:
+                self._recentre(est, sc, soles)
+            if self._resume_steps > 0:
+                at_rest = float(np.linalg.norm(est.com_velocity[:2])) < self.tasks.trial.rest_velocity
+                if not at_rest:
+                    self._rest_since = None
+                elif self._rest_since is None:
+                    self._rest_since = est.t
+                elif est.t - self._rest_since >= self.tasks.stepping.rest_time:
+                    self.walk(self._resume_steps)
+                    self._resume_steps = 0
+
+    def _recentre(self, est: EstimatedState, sc: StepController, soles: dict[str, np.ndarray]) -> None:
+        """Standing after a capture step with the feet side by side (split along the heading by at most
+        `far_foot_step_beyond_m`): from `recentre_after_s` after the landing, the COG target c₀ the landing
+        set moves to the middle m of the sole centres, c(t) = m + (c₀ − m)·e^{−(t − t_l − d)/τ}, τ =
+        `recentre_time_constant_s`. A COG kept over one foot of the two leaves the other unloaded: sensor
+        noise walked it out over the loaded sole's edge (standing, pushed back at 0.75 m/s, seed 2: it fell
+        over sideways 2.3 s after its last step). A long stance keeps its target (its far foot steps)."""
+        st = self.tasks.stepping
+        landed_at, start = self._landed
+        elapsed = est.t - landed_at - st.recentre_after
+        if elapsed < 0.0:
+            return
+        centres = sc.sole_centres(soles)
+        if abs(float(self._heading[:2, 0] @ (centres["left"] - centres["right"]))) > st.far_foot_beyond:
+            return
+        middle = 0.5 * (centres["left"] + centres["right"])
+        offset = (start[:2] - middle) * math.exp(-elapsed / st.recentre_time)
+        self.qp.com.set_target(np.array([*(middle + offset), start[2]]),
+                               np.array([*(-offset / st.recentre_time), 0.0]))
 
     def _far_foot_swing(self, est: EstimatedState, sc: StepController, soles: dict[str, np.ndarray]) -> str | None:
         """After a capture step, the foot to lift next (`far_foot_step_after_s` after the landing), or None.

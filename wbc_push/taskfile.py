@@ -157,6 +157,8 @@ class SteppingConfig:
     adjust_tolerance: float       # ... when it exceeds this
     far_foot_beyond: float        # standing: feet split along the heading by more than this after a capture step ...
     far_foot_after: float         # ... this long after its landing: the foot farther from the capture point steps
+    recentre_after: float         # standing, feet side by side: this long after a capture step's landing the COG
+    recentre_time: float          # target moves to the middle of the feet with this time constant
     resume_max_width: float       # a walk resumes from sole centres at most this far apart sideways; from a wider
                                   # stance the foot farther from the capture point first steps in
 
@@ -364,6 +366,8 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         adjust_tolerance=st.number("adjust_tolerance_m", low=0.0, high=1.0),
         far_foot_beyond=st.number("far_foot_step_beyond_m", low=0.0, high=5.0),
         far_foot_after=st.number("far_foot_step_after_s", low=0.0, high=10.0),
+        recentre_after=st.number("recentre_after_s", low=0.0, high=10.0),
+        recentre_time=st.number("recentre_time_constant_s", low=0.01, high=10.0),
         resume_max_width=st.number("resume_max_width_m", low=0.0, high=5.0),
     )
     if not stepping.min_width < stepping.max_width:
