@@ -541,8 +541,8 @@ class PushRecoveryController:
                 self.steps_taken += 1
                 self.capture = None
         elif self.gait is None and self._walk_request is None:
-            if self._landed is not None:
-                self._recentre(est, sc, soles)
+            if self._landed is not None and self._resume_steps == 0:
+                self._recentre(est, sc, soles)   # (a walk to resume moves the COG itself: its hold and shift)
             if self._resume_steps > 0:
                 at_rest = float(np.linalg.norm(est.com_velocity[:2])) < self.tasks.trial.rest_velocity
                 if not at_rest:
@@ -559,7 +559,8 @@ class PushRecoveryController:
         set moves to the middle m of the sole centres, c(t) = m + (c₀ − m)·e^{−(t − t_l − d)/τ}, τ =
         `recentre_time_constant_s`. A COG kept over one foot of the two leaves the other unloaded: sensor
         noise walked it out over the loaded sole's edge (standing, pushed back at 0.75 m/s, seed 2: it fell
-        over sideways 2.3 s after its last step). A long stance keeps its target (its far foot steps)."""
+        over sideways 2.3 s after its last step). A long stance keeps its target (its far foot steps), and so
+        does a stance a walk resumes from (the walking envelope measured slightly lower with it)."""
         st = self.tasks.stepping
         landed_at, start = self._landed
         elapsed = est.t - landed_at - st.recentre_after
