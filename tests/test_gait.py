@@ -46,6 +46,18 @@ def test_footsteps_alternate_forward_without_crossing():
     assert all(s.position[1] < 0 for s in steps if s.side == "right")
 
 
+def test_a_walk_from_feet_far_apart_fore_aft_steps_at_most_a_stride():
+    # a walk resumed after a long capture step: the rear foot 0.4 m behind (its first step was a 0.58 m lunge)
+    rear, front = np.array([0.139, 0.117]), np.array([0.536, 0.02])
+    steps = plan_footsteps(rear, front, 4, PARAMS, first="left")
+    start = {"left": rear, "right": front}
+    for step in steps:
+        assert step.position[0] - start[step.side][0] <= 2.0 * PARAMS.step_length + 1e-6
+        start[step.side] = step.position
+    assert steps[0].position[0] == pytest.approx(rear[0] + 2.0 * PARAMS.step_length)   # short of front + 0.15
+    assert steps[1].position[0] == pytest.approx(steps[0].position[0] + PARAMS.step_length)  # then the gait's
+
+
 def test_lipm_holds_and_the_pattern_starts_and_ends_at_rest():
     _, p = _pattern(4)
     omega2 = 9.81 / PARAMS.cog_height

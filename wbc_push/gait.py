@@ -116,14 +116,19 @@ def plan_footsteps(left: np.ndarray, right: np.ndarray, n_steps: int, params: Ga
                    first: str = "left") -> list[Footstep]:
     """`n_steps` steps forward (+x) from the feet's sole centres, alternating from `first`, then a closing
     step that brings the trailing foot beside the leading one. Each step lands `step_length` ahead of the
-    other foot, `step_width` apart laterally."""
+    other foot, `step_width` apart laterally, but travels at most a walking stride (2 · `step_length`)
+    forward: from feet far apart fore-aft (a walk resumed after a long capture step) the first step is a
+    shorter one, not a lunge past the front foot (0.58 m in one swing, measured: its landing fell short
+    and the walk drifted sideways until it fell)."""
     positions = {"left": np.asarray(left, float)[:2].copy(), "right": np.asarray(right, float)[:2].copy()}
     mid_y = 0.5 * (positions["left"][1] + positions["right"][1])
     lateral = {"left": mid_y + 0.5 * params.step_width, "right": mid_y - 0.5 * params.step_width}
     steps = []
     side = first
     for _ in range(n_steps):
-        target = np.array([positions[other_foot(side)][0] + params.step_length, lateral[side]])
+        ahead = min(positions[other_foot(side)][0] + params.step_length,
+                    positions[side][0] + 2.0 * params.step_length + 1e-9)   # (a walk's own strides: exact)
+        target = np.array([ahead, lateral[side]])
         steps.append(Footstep(side, target))
         positions[side] = target
         side = other_foot(side)
