@@ -274,3 +274,17 @@ def test_after_its_last_capture_step_the_robot_stands_over_the_middle_of_its_fee
     middle = feet.mean(axis=0)
     lateral = run.controller._heading[:2, 1]
     assert abs(float(lateral @ (run.sim.true_com()[:2] - middle))) < 0.02
+
+
+def test_a_walk_resumed_after_a_long_capture_step_does_not_lunge(g1, tasks):
+    # Pushed forward at the start of the left single support (0.329 m/s, 45 % of the 1-step bound, noise,
+    # seed 2): the capture step landed 0.4 m ahead of the rear foot, and the resumed walk's first step carried
+    # that foot 0.58 m, landed short, and the walk drifted sideways into false side-push steps and a fall.
+    from wbc_push.sim.trial import PushRequest, TrialRun, TrialSpec
+
+    spec = TrialSpec(gait="walk", steps=6, phase=0.0, push=PushRequest("pelvis", 0.0, 0.3289, 0.1), seed=2,
+                     noise=True)
+    run = TrialRun(spec, g1, tasks, metrics=False)
+    result = run.finish()
+    assert result.recovered and not result.fell
+    assert [s.reason for s in run.controller.capture_steps] == ["front push while walking"]
