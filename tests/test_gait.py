@@ -55,7 +55,7 @@ def test_a_walk_from_feet_far_apart_fore_aft_steps_at_most_a_stride():
         assert step.position[0] - start[step.side][0] <= 2.0 * PARAMS.step_length + 1e-6
         start[step.side] = step.position
     assert steps[0].position[0] == pytest.approx(rear[0] + 2.0 * PARAMS.step_length)   # short of front + 0.15
-    assert steps[1].position[0] == pytest.approx(steps[0].position[0] + PARAMS.step_length)  # then the gait's
+    assert steps[1].position[0] == pytest.approx(steps[0].position[0] + PARAMS.step_length)  # then the usual
 
 
 def test_lipm_holds_and_the_pattern_starts_and_ends_at_rest():

@@ -271,9 +271,7 @@ def test_after_its_last_capture_step_the_robot_stands_over_the_middle_of_its_fee
     assert result.recovered and not result.fell
     assert len(run.controller.capture_steps) >= 2
     feet = run.sim.foot_positions()[:, :2]
-    middle = feet.mean(axis=0)
-    lateral = run.controller._heading[:2, 1]
-    assert abs(float(lateral @ (run.sim.true_com()[:2] - middle))) < 0.02
+    assert abs(run.sim.true_com()[1] - feet[:, 1].mean()) < 0.02   # sideways (the push and steps run along x)
 
 
 def test_a_walk_resumed_after_a_long_capture_step_does_not_lunge(g1, tasks):

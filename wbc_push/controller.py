@@ -566,10 +566,10 @@ class PushRecoveryController:
         elapsed = est.t - landed_at - st.recentre_after
         if elapsed < 0.0:
             return
-        centres = sc.sole_centres(soles)
-        if abs(float(self._heading[:2, 0] @ (centres["left"] - centres["right"]))) > st.far_foot_beyond:
+        first, second = sc.sole_centres(soles).values()
+        if abs(float(self._heading[:2, 0] @ (first - second))) > st.far_foot_beyond:
             return
-        middle = 0.5 * (centres["left"] + centres["right"])
+        middle = 0.5 * (first + second)
         offset = (start[:2] - middle) * math.exp(-elapsed / st.recentre_time)
         self.qp.com.set_target(np.array([*(middle + offset), start[2]]),
                                np.array([*(-offset / st.recentre_time), 0.0]))
@@ -590,7 +590,8 @@ class PushRecoveryController:
         if last is None or est.t - (last.start_time + last.duration) < st.far_foot_after:
             return None
         centres = sc.sole_centres(soles)
-        split = centres["left"] - centres["right"]
+        first, second = centres.values()
+        split = first - second
         # (a step that replaced a walking swing lands in line with the COG: the walk resumes from it)
         long_stance = last.planned_centre is None \
             and abs(float(self._heading[:2, 0] @ split)) > st.far_foot_beyond
