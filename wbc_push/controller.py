@@ -178,9 +178,8 @@ class PushRecoveryController:
         g = self.tasks.gait
         params = GaitParameters(g.step_length, g.step_width, g.single_support, g.double_support, g.swing_height,
                                 self.robot.nominal_cog_height)
-        offsets = {f.name: (self._heading @ np.array([*f.sole_polygon.mean(axis=0), 0.0]))[:2]
-                   for f in self.robot.feet}
-        centres = {f.name: est.sole_positions[f.name][:2] + offsets[f.name] for f in self.robot.feet}
+        offsets = self.step_controller.sole_offsets   # (set with the heading in `_set_targets`)
+        centres = self.step_controller.sole_centres(est.sole_positions)
         forward = self._heading[:2, 0]
         trailing = min(centres, key=lambda f: float(forward @ centres[f]))  # the foot behind steps first
         if abs(float(forward @ (centres["left"] - centres["right"]))) < 1e-3:
