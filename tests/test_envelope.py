@@ -6,6 +6,8 @@ import csv
 import json
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from wbc_push.cli import main
 from wbc_push.envelope import (
@@ -18,6 +20,7 @@ from wbc_push.envelope import (
     read_envelope_csv,
     run_envelope,
     search_below,
+    search_from,
     seeds_minimum_threshold,
 )
 
@@ -74,6 +77,22 @@ def test_search_below_finds_a_threshold_under_a_known_failure(threshold):
     if threshold >= 0.49:
         assert found.trials == 1                  # just below the failure: one probe
     assert found.trials <= 2 * bisect_threshold(lambda x: x <= threshold, 0.0, 0.5, 0.01, high_fails=True).trials
+
+
+@given(threshold=st.floats(-0.1, 1.3), start=st.floats(-0.2, 1.5), tolerance=st.sampled_from([0.01, 0.02, 0.05]))
+def test_a_search_from_any_start_gives_the_bisections_answer(threshold, start, tolerance):
+    bisected = bisect_threshold(lambda x: x <= threshold, 0.0, 1.2, tolerance)
+    found = search_from(lambda x: x <= threshold, 0.0, 1.2, tolerance, start)
+    assert (found.threshold, found.first_failure) == (bisected.threshold, bisected.first_failure)   # bit for bit
+
+
+def test_a_search_started_at_the_threshold_takes_two_trials():
+    bisected = bisect_threshold(lambda x: x <= 0.47, 0.0, 1.2, 0.02)      # 0.46875 ok, 0.4875 fails
+    assert bisected.trials == 7
+    found = search_from(lambda x: x <= 0.47, 0.0, 1.2, 0.02, bisected.threshold)
+    assert (found.threshold, found.trials) == (bisected.threshold, 2)
+    minimum, trials = seeds_minimum_threshold(lambda s, x: x <= 0.47, (0, 1, 2), 0.0, 1.2, 0.02, start=0.46)
+    assert (minimum, trials) == (bisected.threshold, 4)
 
 
 def test_bisection_with_a_high_known_to_fail_does_not_try_it():
@@ -147,6 +166,49 @@ def test_csv_rows_are_written_as_cells_finish_and_resume_skips_them(tmp_path):
     assert len(fresh.calls) == 2 and len(read_envelope_csv(tmp_path / "envelope.csv")) == 2
 
 
+class Recording:
+    """`stub_cell` that records the cells it was given (in one process)."""
+
+    def __init__(self) -> None:
+        self.calls: list[Cell] = []
+
+    def __call__(self, cell: Cell) -> dict:
+        self.calls.append(cell)
+        return stub_cell(cell)
+
+
+def test_a_cell_started_from_another_variant_waits_for_its_row(tmp_path):
+    # no-regulator listed first: its cells still run after the full ones they start from
+    cells = make_cells(["no-regulator", "full", "no-stepping"], "stand", 2, [0.0])
+    recording = Recording()
+    rows = run_envelope(cells, recording, tmp_path, progress=False, start_from={"no-regulator": "full"})
+    order = [(c.variant, c.direction_deg) for c in recording.calls]
+    full_dv = {r["direction_deg"]: r["dv_max_mps"] for r in rows if r["variant"] == "full"}
+    for c in recording.calls:
+        if c.variant == "no-regulator":
+            assert order.index(("full", c.direction_deg)) < order.index(("no-regulator", c.direction_deg))
+            assert c.start_dv == full_dv[c.direction_deg]
+        else:
+            assert c.start_dv is None
+    # resumed with the full rows on disk, the start comes from them
+    kept = [r for r in read_envelope_csv(tmp_path / "envelope.csv") if r["variant"] == "full"]
+    (tmp_path / "envelope.csv").write_text(",".join(CSV_FIELDS) + "\n" + "".join(
+        ",".join("" if r[k] is None else str(r[k]) for k in CSV_FIELDS) + "\n" for r in kept))
+    again = Recording()
+    assert run_envelope(cells, again, tmp_path, resume=True, progress=False,
+                        start_from={"no-regulator": "full"}) == rows
+    assert sorted((c.direction_deg, c.start_dv) for c in again.calls if c.variant == "no-regulator") == \
+        sorted(full_dv.items())
+    with pytest.raises(ValueError, match="starts from another variant"):
+        run_envelope(cells, stub_cell, tmp_path, progress=False, start_from={"no-regulator": "full", "full": "pd"})
+
+
+def test_cells_started_from_others_run_on_parallel_workers(tmp_path):
+    cells = make_cells(["full", "no-regulator"], "stand", 4, [0.0])
+    rows = run_envelope(cells, stub_cell, tmp_path, workers=2, progress=False, start_from={"no-regulator": "full"})
+    assert rows == [stub_cell(c) for c in cells]
+
+
 def test_parallel_workers_write_every_cell_once(tmp_path, capsys):
     cells = make_cells(["full"], "stand", 4, [0.0])
     rows = run_envelope(cells, stub_cell, tmp_path, workers=2)
@@ -158,8 +220,9 @@ def test_parallel_workers_write_every_cell_once(tmp_path, capsys):
 
 
 def test_a_local_dask_cluster_evaluates_every_cell_and_rows_are_written_here(tmp_path):
-    cells = make_cells(["full", "no-stepping"], "stand", 4, [0.0])
-    rows = run_envelope(cells, stub_cell, tmp_path, workers=2, executor="dask", progress=False)
+    cells = make_cells(["full", "no-regulator"], "stand", 4, [0.0])
+    rows = run_envelope(cells, stub_cell, tmp_path, workers=2, executor="dask", progress=False,
+                        start_from={"no-regulator": "full"})
     assert rows == [stub_cell(c) for c in cells]
     assert len(read_envelope_csv(tmp_path / "envelope.csv")) == len(cells)
     # resumed on processes, nothing is evaluated again

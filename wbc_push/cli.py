@@ -164,8 +164,11 @@ def cmd_envelope(args: argparse.Namespace) -> int:
     resumed = sum(1 for r in read_envelope_csv(out / "envelope.csv")
                   if cell_key(r["variant"], r["gait"], r["phase"], r["direction_deg"]) in wanted) if args.resume else 0
     started = time.monotonic()
+    # The regulator acts only while the feet take a push in place (walking: never), so the no-regulator
+    # controller's threshold is near the full one's: its search starts there (same answer, fewer trials).
+    start_from = {} if args.independent_searches else {"no-regulator": "full"}
     rows = run_envelope(cells, evaluate, args.out, resume=args.resume, workers=args.workers,
-                        executor=args.executor, scheduler=args.scheduler)
+                        executor=args.executor, scheduler=args.scheduler, start_from=start_from)
     elapsed = time.monotonic() - started
     figures = write_figures(rows, out)
     command = (f"wbc-push envelope --robot {args.robot} --tasks {args.tasks} --gait {args.gait} "
@@ -174,11 +177,15 @@ def cmd_envelope(args: argparse.Namespace) -> int:
                + f" --seeds {args.seeds}{' --noise' if args.noise else ''} --body {args.body}"
                f" --push-duration {args.push_duration} --high {args.high}"
                f" --tolerance {args.tolerance} --workers {args.workers} --executor {args.executor}"
+               + (" --independent-searches" if args.independent_searches else "")
                + (f" --scheduler {args.scheduler}" if args.scheduler else "") + f" --out {args.out}")
     notes = [f"robot {args.robot}, task file {args.tasks}, gait {args.gait}, push on {args.body} for "
              f"{args.push_duration} s; ΔV bisected in [0, {args.high}] m/s to {args.tolerance} m/s, "
              f"{len(seeds)} seed(s)" + (" (sensor noise of the task file's [sim.noise], one draw per seed)"
-                                        if args.noise else " (no sensor noise)"),
+                                        if args.noise else " (no sensor noise)")
+             + ("" if args.independent_searches or not {"full", "no-regulator"} <= set(variants) else
+                "; no-regulator cells search from the full controller's dv_max on the bisection's grid (the same "
+                "answer when recovery is monotone in ΔV, in fewer trials)"),
              "directions: " + ", ".join(f"{d:g}°" for d in directions(args.directions))
              + " (360/N apart from 0° = +x forward; 90° = +y left)",
              f"wall time of this run: {elapsed:.0f} s on {args.workers} worker(s)"
@@ -257,6 +264,9 @@ def build_parser() -> argparse.ArgumentParser:
     envelope.add_argument("--tolerance", type=float, default=0.02, help="bisection tolerance on ΔV (m/s)")
     envelope.add_argument("--steps", type=int, default=6, help="walking: steps in the walk that is pushed")
     envelope.add_argument("--workers", type=int, default=2, help="worker processes")
+    envelope.add_argument("--independent-searches", action="store_true",
+                          help="bisect every cell from scratch (by default no-regulator cells start their search "
+                               "at the full controller's dv_max)")
     envelope.add_argument("--executor", default="process", choices=EXECUTORS,
                           help="process: local worker processes; dask: a Dask distributed cluster (the "
                                "'distributed' extra), local unless --scheduler is given")

@@ -3,6 +3,8 @@
 An envelope sweep (`wbc-push envelope`) evaluates cells, each a (variant, gait, phase, direction): per seed a
 bisection on ΔV, the cell's dv_max the smallest over the seeds, beside the LIPM capturability bounds ΔV_0,
 ΔV_1 and ΔV_N at the push. Directions are spaced by 360/N degrees starting at 0° (+x); standing uses phase 0.
+A cell may start its search from a related cell's answer (`run_envelope`'s `start_from`: the CLI starts
+no-regulator cells at the full controller's), on the bisection's own grid (`search_from`).
 """
 
 from __future__ import annotations
@@ -14,8 +16,8 @@ import logging
 import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
@@ -77,19 +79,84 @@ def search_below(succeeds: Callable[[float], bool], low: float, high: float, tol
     return BisectionResult(found.threshold, found.first_failure, trials + found.trials)
 
 
+def search_from(succeeds: Callable[[float], bool], low: float, high: float, tolerance: float, start: float
+                ) -> BisectionResult:
+    """`bisect_threshold`'s answer on [low, high], searched from a first guess `start`.
+
+    The values a bisection can try lie on the grid x_j = low + j·δ, δ = (high − low) / 2^k, with k the
+    halvings that bring the interval within `tolerance`. From the grid point nearest `start` this steps up
+    while it succeeds (or down while it fails) by 1, 2, 4, ... grid points until the outcome flips, `high`
+    succeeds or `low` (assumed to succeed) is reached, then bisects the bracket on the grid. With success
+    monotone the answer is the bisection's, bit for bit: the largest grid point that succeeds (`high` if it
+    does), with the next one up as the first failure. A start within a grid point of the threshold takes 2 trials, where
+    the bisection takes k + 1."""
+    if not low < high or tolerance <= 0:
+        raise ValueError(f"need low < high and tolerance > 0, got {low}, {high}, {tolerance}")
+    halvings = 0
+    while (high - low) / 2 ** halvings > tolerance * (1.0 + 1e-9):
+        halvings += 1
+    n = 2 ** halvings
+    trials = 0
+
+    def point(j: int) -> float:
+        """x_j as the bisection computes it (the same midpoints, bit for bit)."""
+        ok_x, bad_x, ok_j, bad_j = low, high, 0, n
+        while ok_j != j and bad_j != j:
+            mid_x, mid_j = 0.5 * (ok_x + bad_x), (ok_j + bad_j) // 2
+            if j < mid_j:
+                bad_x, bad_j = mid_x, mid_j
+            else:
+                ok_x, ok_j = mid_x, mid_j
+        return ok_x if ok_j == j else bad_x
+
+    def tried(j: int) -> bool:
+        nonlocal trials
+        trials += 1
+        return succeeds(point(j))
+
+    first = min(max(round((start - low) * n / (high - low)), 1), n)
+    ok, bad, step = 0, first, 1
+    if tried(first):
+        ok = bad = first
+        while ok == bad:
+            if ok == n:
+                return BisectionResult(high, high, trials)
+            j = min(ok + step, n)
+            if tried(j):
+                ok, bad, step = j, j, 2 * step
+            else:
+                bad = j
+    else:
+        while bad - step > 0:
+            if tried(bad - step):
+                ok = bad - step
+                break
+            bad, step = bad - step, 2 * step
+    while bad - ok > 1:
+        mid = (ok + bad) // 2
+        if tried(mid):
+            ok = mid
+        else:
+            bad = mid
+    return BisectionResult(point(ok), point(bad), trials)
+
+
 def seeds_minimum_threshold(succeeds: Callable[[int, float], bool], seeds: Sequence[int], low: float, high: float,
-                            tolerance: float) -> tuple[float, int]:
+                            tolerance: float, start: float | None = None) -> tuple[float, int]:
     """min over `seeds` of each seed's bisection threshold, with fewer trials than one bisection per seed.
 
-    The first seed is bisected on [low, high]. Every further seed is tried at the running minimum m: a seed
-    that succeeds there has its own threshold at or above m (monotone success), so the minimum stands; one
-    that fails is searched on [low, m] from m down (`search_below`: seeds differ by sensor noise only, so
-    their thresholds are close). Returns (minimum, trials run).
+    The first seed is bisected on [low, high] (searched from `start` when given: `search_from`). Every further
+    seed is tried at the running minimum m: a seed that succeeds there has its own threshold at or above m
+    (monotone success), so the minimum stands; one that fails is searched on [low, m] from m down
+    (`search_below`: seeds differ by sensor noise only, so their thresholds are close). Returns (minimum,
+    trials run).
     """
     minimum, trials = high, 0
     for i, seed in enumerate(seeds):
-        if i == 0:
+        if i == 0 and start is None:
             found = bisect_threshold(lambda x, s=seed: succeeds(s, x), low, high, tolerance)
+        elif i == 0:
+            found = search_from(lambda x, s=seed: succeeds(s, x), low, high, tolerance, start)
         else:
             if minimum <= low:
                 break
@@ -113,12 +180,14 @@ _FLOAT_FIELDS = ("phase", "direction_deg", "dv_max_mps", *BOUND_KEYS, *FRACTION_
 
 @dataclass(frozen=True)
 class Cell:
-    """One point of an envelope: a controller variant, a gait, a stride phase (walking) and a push direction."""
+    """One point of an envelope: a controller variant, a gait, a stride phase (walking) and a push direction;
+    `start_dv`, when set, is where its ΔV search starts (`search_from`), not part of what the cell is."""
 
     variant: str
     gait: str
     phase: float
     direction_deg: float
+    start_dv: float | None = field(default=None, compare=False)
 
     @property
     def key(self) -> tuple[str, str, float, float]:
@@ -214,7 +283,8 @@ class TrialCellEvaluator:
                 bounds.update({k: result.metrics.get(k) for k in BOUND_KEYS})
             return result.recovered
 
-        dv_max, trials = seeds_minimum_threshold(recovered, self.seeds, 0.0, self.high, self.tolerance)
+        dv_max, trials = seeds_minimum_threshold(recovered, self.seeds, 0.0, self.high, self.tolerance,
+                                                 cell.start_dv)
         return envelope_row(cell, dv_max, bounds, trials)
 
 
@@ -331,15 +401,22 @@ def cell_executor(kind: str, workers: int, scheduler: str | None = None) -> Iter
 
 def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], out_dir: str | Path,
                  resume: bool = False, workers: int = 1, progress: TextIO | bool = True,
-                 executor: str = "process", scheduler: str | None = None) -> list[dict]:
+                 executor: str = "process", scheduler: str | None = None,
+                 start_from: Mapping[str, str] | None = None) -> list[dict]:
     """Evaluate `cells` with `evaluate_cell` and write `out_dir/envelope.csv`, one row appended and flushed as
     each cell finishes (an interrupted run loses nothing). With `resume`, cells already in the CSV are kept and
     skipped; without it the CSV starts afresh. `workers` > 1 evaluates cells in that many processes, and
     `executor` = "dask" on a Dask distributed cluster (`scheduler`'s, else a local one; see `cell_executor`);
     `evaluate_cell` must then be picklable. Rows are always written here, in the calling process. A progress
-    line per finished cell goes to `progress` (True: stderr, False: none). Returns the rows of `cells`, in
-    their order."""
+    line per finished cell goes to `progress` (True: stderr, False: none). `start_from` maps a variant to
+    another whose row for the same (gait, phase, direction) starts its ΔV search (`Cell.start_dv`): such a cell
+    waits for that row, from this run or a resumed one, so its search does not depend on which worker is
+    faster. Returns the rows of `cells`, in their order."""
     stream: TextIO | None = sys.stderr if progress is True else (progress or None)
+    for variant, source in (start_from or {}).items():
+        if source in (start_from or {}):
+            raise ValueError(f"start_from: {variant} starts from {source}, which starts from another variant "
+                             "itself; a start's variant must be searched on its own")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / CSV_NAME
@@ -376,12 +453,44 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
                 print(_progress(n_done, total, row, started, evaluated, len(todo) - evaluated, parallel),
                       file=stream, flush=True)
 
+        waiting: dict[tuple, list[Cell]] = {}
+        ready: list[Cell] = []
+        for cell in todo:
+            source = _start_source(cell, start_from, wanted)
+            if source is None or source in done:
+                ready.append(_with_start(cell, source, done))
+            else:
+                waiting.setdefault(source, []).append(cell)
+
+        def released(row: dict) -> list[Cell]:
+            key = cell_key(row["variant"], row["gait"], row["phase"], row["direction_deg"])
+            return [_with_start(c, key, done) for c in waiting.pop(key, [])]
+
         if parallel == 1 and executor == "process" and scheduler is None:
-            for cell in todo:
-                record(evaluate_cell(cell))
+            while ready:
+                row = evaluate_cell(ready.pop(0))
+                record(row)
+                ready.extend(released(row))
         elif todo:
             with cell_executor(executor, parallel, scheduler) as pool:
-                futures = [pool.submit(evaluate_cell, cell) for cell in todo]
-                for future in as_completed(futures):
-                    record(future.result())
+                running = {pool.submit(evaluate_cell, cell) for cell in ready}
+                while running:
+                    finished, running = wait(running, return_when=FIRST_COMPLETED)
+                    for future in finished:
+                        row = future.result()
+                        record(row)
+                        running |= {pool.submit(evaluate_cell, cell) for cell in released(row)}
     return [done[c.key] for c in cells]
+
+
+def _start_source(cell: Cell, start_from: Mapping[str, str] | None, wanted: set[tuple]) -> tuple | None:
+    """The key of the cell whose row starts `cell`'s search, if that cell is part of the sweep."""
+    variant = (start_from or {}).get(cell.variant)
+    if variant is None:
+        return None
+    key = cell_key(variant, cell.gait, cell.phase, cell.direction_deg)
+    return key if key in wanted else None
+
+
+def _with_start(cell: Cell, source: tuple | None, done: Mapping[tuple, dict]) -> Cell:
+    return cell if source is None else replace(cell, start_dv=float(done[source]["dv_max_mps"]))
