@@ -118,6 +118,21 @@ def test_pd_alone_falls_and_fall_test_sees_it(g1, tasks):
     assert sim.fallen(tasks.trial)
 
 
+def test_a_body_other_than_the_feet_on_the_floor_is_seen(g1, tasks):
+    sim = Simulation(g1, tasks.sim)
+    n = g1.n_joints
+    hold = JointCommand(g1.q_standing, np.zeros(n), np.zeros(n), g1.kp, g1.kd)
+    feet, floor, seen = set(sim.index.foot_bodies), sim.index.floor_geom, []
+    while sim.time < 3.0:
+        sim.apply(hold)
+        sim.step()
+        touching = {int(sim.model.geom_bodyid[b if a == floor else a]) for a, b in sim.data.contact.geom[:sim.data.ncon]
+                    if floor in (a, b)}
+        assert sim.non_foot_on_floor() == bool(touching - feet)
+        seen.append(bool(touching - feet))
+    assert not seen[0] and seen[-1]     # stands on its feet, then lies on the floor
+
+
 @pytest.mark.parametrize("rate", [500.0, 200.0, 300.0, 1000.0])
 def test_physics_step_divides_the_control_period(g1, tasks, rate):
     sim = Simulation(g1, tasks.sim, control_rate_hz=rate)

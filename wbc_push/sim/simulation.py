@@ -47,6 +47,13 @@ class Simulation:
         self._is_foot_body = np.zeros(self.model.nbody, dtype=bool)
         self._is_foot_body[list(self.index.foot_bodies)] = True
         self._foot_bodies = np.array(self.index.foot_bodies)
+        # geom pair (a, b) as a·ngeom + b -> whether it is the floor against a robot geom that is not a foot's
+        ngeom, floor = self.model.ngeom, self.index.floor_geom
+        not_foot = ~self._is_foot_body[self.model.geom_bodyid]
+        not_foot[floor] = False
+        self._non_foot_floor_pair = np.zeros((ngeom, ngeom), dtype=bool)
+        self._non_foot_floor_pair[floor, :] = self._non_foot_floor_pair[:, floor] = not_foot
+        self._non_foot_floor_pair = self._non_foot_floor_pair.ravel()
         self._sole_centres = np.array([foot.sole_offset + np.array([*foot.sole_polygon.mean(axis=0), 0.0])
                                        for foot in robot.feet])
         adr, names = self.index.sensor_adr, robot.joint_names
@@ -192,8 +199,11 @@ class Simulation:
 
     def non_foot_on_floor(self) -> bool:
         """Whether any robot body but the feet touches the floor."""
-        _, robot_geoms = self._floor_contact_rows()
-        return not bool(self._is_foot_body[self.model.geom_bodyid[robot_geoms]].all())
+        d = self.data
+        if d.ncon == 0:
+            return False
+        geoms = d.contact.geom
+        return bool(self._non_foot_floor_pair[geoms[:, 0] * self.model.ngeom + geoms[:, 1]].any())
 
     def floor_contacts(self) -> tuple[np.ndarray, np.ndarray, bool]:
         """Contact points and world forces between floor and robot; and whether a non-foot body touches."""
