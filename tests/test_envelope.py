@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import signal
+import threading
+import time
 
 import pytest
 from hypothesis import given
@@ -185,8 +189,8 @@ def test_a_cell_started_from_another_variant_waits_for_its_row(tmp_path):
     order = [(c.variant, c.direction_deg) for c in recording.calls]
     full_dv = {r["direction_deg"]: r["dv_max_mps"] for r in rows if r["variant"] == "full"}
     for c in recording.calls:
-        if c.variant == "no-regulator":
-            assert order.index(("full", c.direction_deg)) < order.index(("no-regulator", c.direction_deg))
+        if c.variant == "no-regulator":   # right after its full cell (whose runs a worker still keeps)
+            assert order.index(("full", c.direction_deg)) + 1 == order.index(("no-regulator", c.direction_deg))
             assert c.start_dv == full_dv[c.direction_deg]
         else:
             assert c.start_dv is None
@@ -228,6 +232,28 @@ def test_a_local_dask_cluster_evaluates_every_cell_and_rows_are_written_here(tmp
     # resumed on processes, nothing is evaluated again
     again = FailingAfter(0)
     assert run_envelope(cells, again, tmp_path, resume=True, workers=2, progress=False) == rows
+
+
+def slow_cell(cell: Cell) -> dict:
+    time.sleep(1.5)
+    return stub_cell(cell)
+
+
+def test_an_interrupt_finishes_and_writes_the_cells_under_way_then_stops(tmp_path, capsys):
+    cells = make_cells(["full"], "stand", 8, [0.0])
+    # Ctrl-C reaches the whole process group; the workers ignore it, the command finishes their cells
+    timer = threading.Timer(0.8, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_envelope(cells, slow_cell, tmp_path, workers=2)
+    finally:
+        timer.cancel()
+    written = read_envelope_csv(tmp_path / "envelope.csv")
+    assert sorted(r["direction_deg"] for r in written) == [0.0, 45.0]     # the two under way, nothing more
+    assert "finishing the 2 cell(s) under way" in capsys.readouterr().err
+    rows = run_envelope(cells, stub_cell, tmp_path, resume=True, workers=2, progress=False)
+    assert rows == [stub_cell(c) for c in cells]
 
 
 def test_executor_choices_are_checked(tmp_path):

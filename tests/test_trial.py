@@ -46,6 +46,31 @@ def test_forked_finishes_match_fresh_trials_and_leave_the_run_where_it_was(g1, s
         run.finish_forked(push)
 
 
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="forking needs os.fork")
+def test_a_full_run_forked_as_no_regulator_is_the_no_regulator_trial(g1, short_window):
+    # ΔV 0.2 m/s standing: the regulator acts (its angular-momentum decay differs), so the copy must drop it
+    push = PushRequest("pelvis", 0.0, 0.2, 0.1)
+    run = TrialRun(TrialSpec(push=PushRequest("pelvis", 0.0, 0.0, 0.1)), g1, short_window, metrics=True)
+    run.run_until_push()
+    assert run.controller.can_become("no-regulator") and not run.controller.can_become("no-stepping")
+    forked = run.finish_forked(push, "no-regulator")
+    fresh = run_trial(TrialSpec(variant="no-regulator", push=push), g1, short_window, metrics=True)
+    full = run.finish_forked(push)
+    assert forked.metrics["am_decay_s"] != full.metrics["am_decay_s"]
+    # (to rounding: numpy's last bits depend on how its arrays happen to be aligned in each process)
+    for key in ("am_decay_s", "zmp_p2p_m", "estimator", "detection"):
+        assert forked.metrics[key] == pytest.approx(fresh.metrics[key], rel=1e-9, abs=1e-12), key
+    assert forked.ticks == fresh.ticks
+    assert forked.final_com_speed_mps == pytest.approx(fresh.final_com_speed_mps, rel=1e-9, abs=1e-12)
+    with pytest.raises(ValueError, match="cannot finish as 'no-stepping'"):
+        run.finish_forked(push, "no-stepping")
+    pushed = TrialRun(TrialSpec(push=push), g1, short_window, metrics=False)
+    pushed.finish()              # the regulator has acted: the two variants part from here
+    assert pushed.controller.regulated_ticks > 0 and not pushed.controller.can_become("no-regulator")
+    with pytest.raises(ValueError, match="cannot become 'no-regulator'"):
+        pushed.controller.become("no-regulator")
+
+
 def test_a_push_trial_told_to_end_before_its_window_is_judged_at_its_end(g1, short_window):
     early = run_trial(TrialSpec(push=PushRequest("pelvis", 90.0, 0.05, 0.1), duration=1.2), g1, short_window,
                       metrics=False)

@@ -290,6 +290,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         print(f"wbc-push: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("wbc-push: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -28,6 +28,9 @@ from wbc_push.wbc.qp import WbcSolution, WholeBodyQP
 log = logging.getLogger("wbc_push.controller")
 
 VARIANTS = ("full", "no-regulator", "no-stepping", "pd")
+# variant -> the variant it computes exactly as until its difference first acts: the regulator starts only at
+# a detected push, so until then a no-regulator controller is the full one (`PushRecoveryController.become`)
+SAME_UNTIL_DIFFERENT = {"no-regulator": "full"}
 # The parts of one tick, timed: the model terms (kinematics, Jacobians, mass matrix, bias forces; computed
 # once, for the estimator and the QP), the rest of the estimator chain, the walking pattern, CMP and push
 # test, the regulator, capture stepping, building the QP, solving it, and the rest (check, torques, command).
@@ -158,11 +161,33 @@ class PushRecoveryController:
         self._extension_recorded = False
         self.walk_extensions: list[float] = []
         self._released_at: float | None = None
+        self.regulated_ticks = 0          # ticks whose QP had the regulator's targets
         self.qp.angular_momentum.weight = 0.0
         self.steps_taken = 0
         self.planned_stance = tuple(f.name for f in self.robot.feet)
         for task in self.qp.swing.values():
             task.active = False
+
+    def can_become(self, variant: str) -> bool:
+        """Whether `become(variant)` is allowed now (see `SAME_UNTIL_DIFFERENT`)."""
+        if variant == self.variant:
+            return True
+        return SAME_UNTIL_DIFFERENT.get(variant) == self.variant and self.regulated_ticks == 0
+
+    def become(self, variant: str) -> None:
+        """Run on as `variant`. Allowed for a full controller whose regulator has not acted yet: every tick so
+        far computed what a no-regulator controller computes, so its state is that controller's."""
+        if not self.can_become(variant):
+            raise ValueError(f"a '{self.variant}' controller cannot become '{variant}' now (regulated ticks: "
+                             f"{self.regulated_ticks}); allowed: {SAME_UNTIL_DIFFERENT}, before the regulator acts")
+        if variant == "no-regulator":
+            self.regulator = None
+
+    @property
+    def variant(self) -> str:
+        if not self.stepping_enabled:
+            return "no-stepping" if self.regulator is not None else "no-regulator, no-stepping"
+        return "full" if self.regulator is not None else "no-regulator"
 
     def walk(self, n_steps: int) -> None:
         """Walk `n_steps` steps forward with the task file's gait, starting at the next tick, then stop."""
@@ -396,6 +421,7 @@ class PushRecoveryController:
         else:
             out = self.regulator.update(self.control_period, momentum, moment)
             self._release_output = out
+        self.regulated_ticks += 1
         self.qp.angular_momentum.weight = share * self._momentum_weight
         self.qp.angular_momentum.set_target(momentum, out.momentum_rate)
         roll, pitch = share * out.angle

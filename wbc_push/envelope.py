@@ -13,8 +13,10 @@ import contextlib
 import csv
 import functools
 import logging
+import signal
 import sys
 import time
+from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field, replace
@@ -247,7 +249,9 @@ class TrialCellEvaluator:
     through the sensor noise (`noise`): without it every seed is the same trial. Up to the push a trial does
     not depend on the push's direction, so a process keeps its runs stopped at the push (`PRE_PUSH_CACHE`
     of them, the most recent groups) for the next cell of the same variant, gait and phase: cells come in
-    that order, and a forked copy leaves the run it was forked from untouched."""
+    that order, and a forked copy leaves the run it was forked from untouched. A no-regulator cell forks the
+    full controller's run (`SAME_UNTIL_DIFFERENT`: until its regulator first acts, the full controller
+    computes what the no-regulator one does), made into a no-regulator one in the copy."""
 
     robot: str = "g1"
     tasks: str = "default"
@@ -260,16 +264,17 @@ class TrialCellEvaluator:
     noise: bool = False
 
     def __call__(self, cell: Cell) -> dict:
+        from wbc_push.controller import SAME_UNTIL_DIFFERENT
         from wbc_push.sim.trial import PushRequest, TrialRun, TrialSpec
 
         robot, tasks = _load(self.robot, self.tasks)
         bounds: dict[str, float | None] = {}
 
-        def recovered(seed: int, dv: float) -> bool:
-            key = (self, cell.variant, cell.gait, cell.phase, seed)
+        def pre_push_run(variant: str, seed: int) -> TrialRun:
+            key = (self, variant, cell.gait, cell.phase, seed)
             run = _pre_push_runs.pop(key, None)
             if run is None:
-                spec = TrialSpec(robot=self.robot, tasks=self.tasks, variant=cell.variant, gait=cell.gait,
+                spec = TrialSpec(robot=self.robot, tasks=self.tasks, variant=variant, gait=cell.gait,
                                  push=PushRequest(self.body, 0.0, 0.0, self.push_duration),
                                  seed=seed, phase=cell.phase, steps=self.steps, noise=self.noise)
                 run = TrialRun(spec, robot, tasks, metrics=False, stop_when_decided=True)
@@ -277,7 +282,15 @@ class TrialCellEvaluator:
             _pre_push_runs[key] = run          # (re)inserted last: the most recently used
             while len(_pre_push_runs) > PRE_PUSH_CACHE:
                 del _pre_push_runs[next(iter(_pre_push_runs))]
-            result = run.finish_forked(PushRequest(self.body, cell.direction_deg, dv, self.push_duration))
+            return run
+
+        def recovered(seed: int, dv: float) -> bool:
+            same = SAME_UNTIL_DIFFERENT.get(cell.variant)
+            run = pre_push_run(same, seed) if same is not None else None
+            if run is None or not run.controller.can_become(cell.variant):
+                run = pre_push_run(cell.variant, seed)
+            result = run.finish_forked(PushRequest(self.body, cell.direction_deg, dv, self.push_duration),
+                                       cell.variant)
             if not bounds:
                 # a robot that fell before the push began has no bounds at all: same as a bound of 0
                 bounds.update({k: result.metrics.get(k) for k in BOUND_KEYS})
@@ -360,6 +373,9 @@ def _progress(done: int, total: int, row: Mapping, started: float, evaluated: in
 
 def _init_worker(log_level: int) -> None:
     logging.getLogger("wbc_push").setLevel(log_level)
+    # Ctrl-C (SIGINT to the whole process group) is the command's to handle (`run_envelope`): a worker
+    # interrupted in a cell loses it, and one interrupted between cells left the pool's shutdown waiting.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 @contextlib.contextmanager
@@ -374,8 +390,13 @@ def cell_executor(kind: str, workers: int, scheduler: str | None = None) -> Iter
         pool = ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(level,))
         try:
             yield pool
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+        except BaseException:
+            # abandoned (a second Ctrl-C, or a cell raised): stop the workers now rather than after their cells
+            for process in list((getattr(pool, "_processes", None) or {}).values()):   # CPython's worker table
+                process.terminate()
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
         return
     if kind != "dask":
         raise ValueError(f"unknown executor '{kind}'; expected one of {list(EXECUTORS)}")
@@ -466,20 +487,38 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
             key = cell_key(row["variant"], row["gait"], row["phase"], row["direction_deg"])
             return [_with_start(c, key, done) for c in waiting.pop(key, [])]
 
+        # Cells are handed out one per free worker, those a finished row released first: a no-regulator cell
+        # then follows its full one while the worker still keeps that cell's runs stopped at the push.
+        queue = deque(ready)
         if parallel == 1 and executor == "process" and scheduler is None:
-            while ready:
-                row = evaluate_cell(ready.pop(0))
+            while queue:
+                row = evaluate_cell(queue.popleft())
                 record(row)
-                ready.extend(released(row))
+                queue.extendleft(reversed(released(row)))
         elif todo:
+            interrupted = False
             with cell_executor(executor, parallel, scheduler) as pool:
-                running = {pool.submit(evaluate_cell, cell) for cell in ready}
-                while running:
-                    finished, running = wait(running, return_when=FIRST_COMPLETED)
+                running = set()
+                while running or (queue and not interrupted):
+                    while queue and not interrupted and len(running) < parallel:
+                        running.add(pool.submit(evaluate_cell, queue.popleft()))
+                    try:
+                        finished, running = wait(running, return_when=FIRST_COMPLETED)
+                    except KeyboardInterrupt:
+                        if interrupted:
+                            raise
+                        interrupted = True      # the cells under way are finished and written, then it stops
+                        if stream is not None:
+                            print(f"envelope: interrupted; finishing the {len(running)} cell(s) under way "
+                                  f"(interrupt again to drop them); --resume goes on from there",
+                                  file=stream, flush=True)
+                        continue
                     for future in finished:
                         row = future.result()
                         record(row)
-                        running |= {pool.submit(evaluate_cell, cell) for cell in released(row)}
+                        queue.extendleft(reversed(released(row)))
+            if interrupted:
+                raise KeyboardInterrupt
     return [done[c.key] for c in cells]
 
 

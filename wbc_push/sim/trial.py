@@ -282,16 +282,22 @@ class TrialRun:
             self.tick()
         return self.result()
 
-    def finish_forked(self, push: PushRequest) -> TrialResult:
-        """Finish a copy of this run, from where it stands, with `push` instead of the push it was made with.
+    def finish_forked(self, push: PushRequest, variant: str | None = None) -> TrialResult:
+        """Finish a copy of this run, from where it stands, with `push` instead of the push it was made with,
+        and with its controller turned into `variant` when given (`PushRecoveryController.become`: a variant
+        that so far computed the same as this run's).
 
         The copy is a forked process (exact: the same memory, so the same result as a fresh `run_trial`
-        with `push`); this run stays where it is, for the next push. Only for runs stopped before the push
-        began. Where `os.fork` does not exist, the trial is rerun from the start instead.
+        with `push` and `variant`); this run stays where it is, for the next push. Only for runs stopped
+        before the push began. Where `os.fork` does not exist, the trial is rerun from the start instead.
         """
         if self.spec.push is None or self.bound is not None:
             raise ValueError("finish_forked needs a push trial stopped before its push began")
-        spec = dataclasses.replace(self.spec, push=push)
+        variant = self.spec.variant if variant is None else variant
+        if variant != self.spec.variant and not (hasattr(self.controller, "can_become")
+                                                 and self.controller.can_become(variant)):
+            raise ValueError(f"this '{self.spec.variant}' run cannot finish as '{variant}'")
+        spec = dataclasses.replace(self.spec, push=push, variant=variant)
         if not hasattr(os, "fork"):
             return TrialRun(spec, self.robot, self.tasks, self.keep_log, None, self.metrics,
                             self.stop_when_decided).finish()
@@ -301,6 +307,8 @@ class TrialRun:
             code = 0
             try:
                 os.close(read_end)
+                if variant != self.spec.variant:
+                    self.controller.become(variant)
                 self.spec = spec
                 self._add_push(push)
                 payload = pickle.dumps(("result", self.finish()))
