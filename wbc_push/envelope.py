@@ -90,8 +90,8 @@ def search_from(succeeds: Callable[[float], bool], low: float, high: float, tole
     while it succeeds (or down while it fails) by 1, 2, 4, ... grid points until the outcome flips, `high`
     succeeds or `low` (assumed to succeed) is reached, then bisects the bracket on the grid. With success
     monotone the answer is the bisection's, bit for bit: the largest grid point that succeeds (`high` if it
-    does), with the next one up as the first failure. A start within a grid point of the threshold takes 2 trials, where
-    the bisection takes k + 1."""
+    does), with the next one up as the first failure. A start within a grid point of the threshold takes 2
+    trials, where the bisection takes k + 1."""
     if not low < high or tolerance <= 0:
         raise ValueError(f"need low < high and tolerance > 0, got {low}, {high}, {tolerance}")
     halvings = 0
@@ -487,9 +487,11 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
             key = cell_key(row["variant"], row["gait"], row["phase"], row["direction_deg"])
             return [_with_start(c, key, done) for c in waiting.pop(key, [])]
 
-        # Cells are handed out one per free worker, those a finished row released first: a no-regulator cell
-        # then follows its full one while the worker still keeps that cell's runs stopped at the push.
+        # Local processes get one cell per free worker, those a finished row released first: a no-regulator
+        # cell then follows its full one while the worker still keeps that cell's runs stopped at the push.
+        # A Dask cluster (of any size) gets every cell that is ready, and balances them itself.
         queue = deque(ready)
+        in_flight = parallel if executor == "process" else len(todo)
         if parallel == 1 and executor == "process" and scheduler is None:
             while queue:
                 row = evaluate_cell(queue.popleft())
@@ -500,7 +502,7 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
             with cell_executor(executor, parallel, scheduler) as pool:
                 running = set()
                 while running or (queue and not interrupted):
-                    while queue and not interrupted and len(running) < parallel:
+                    while queue and not interrupted and len(running) < in_flight:
                         running.add(pool.submit(evaluate_cell, queue.popleft()))
                     try:
                         finished, running = wait(running, return_when=FIRST_COMPLETED)
