@@ -287,8 +287,9 @@ class TrialRun:
         and with its controller turned into `variant` when given (`PushRecoveryController.become`: a variant
         that so far computed the same as this run's).
 
-        The copy is a forked process (exact: the same memory, so the same result as a fresh `run_trial`
-        with `push` and `variant`); this run stays where it is, for the next push. Only for runs stopped
+        The copy is a forked process (the same memory, so the result of a fresh `run_trial` with `push` and
+        `variant`, to the last bits of rounding, which numpy's array alignment varies from process to process);
+        this run stays where it is, for the next push. Only for runs stopped
         before the push began. Where `os.fork` does not exist, the trial is rerun from the start instead.
         """
         if self.spec.push is None or self.bound is not None:
