@@ -302,3 +302,7 @@ def test_cells_of_one_group_share_the_run_up_to_the_push_with_the_same_rows(monk
     assert evaluate(Cell("full", "stand", 0.0, 270.0)) == right   # as from a fresh run
     assert len(runs_to_push) == 2
     assert left["direction_deg"] == 90.0 and right["direction_deg"] == 270.0 and right["trials"] == 1
+    # a no-regulator cell of the same group forks the full controller's run too (nothing acted before the push)
+    unregulated = evaluate(Cell("no-regulator", "stand", 0.0, 270.0))
+    assert len(runs_to_push) == 2 and unregulated["variant"] == "no-regulator"
+    assert unregulated["dv_max_mps"] == right["dv_max_mps"] == 0.4   # both take 0.4 m/s sideways
