@@ -119,15 +119,15 @@ def search_from(succeeds: Callable[[float], bool], low: float, high: float, tole
     first = min(max(round((start - low) * n / (high - low)), 1), n)
     ok, bad, step = 0, first, 1
     if tried(first):
-        ok = bad = first
-        while ok == bad:
+        ok = first
+        while True:
             if ok == n:
                 return BisectionResult(high, high, trials)
             j = min(ok + step, n)
-            if tried(j):
-                ok, bad, step = j, j, 2 * step
-            else:
+            if not tried(j):
                 bad = j
+                break
+            ok, step = j, 2 * step
     else:
         while bad - step > 0:
             if tried(bad - step):
