@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,7 +37,7 @@ STEADY_GAIN_TOLERANCE = 1e-9   # relative change of the Kalman gain below which 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
-def quat_multiply(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
+def quat_multiply(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:
     """Hamilton product a ⊗ b of (w, x, y, z) quaternions."""
     aw, ax, ay, az = a
     bw, bx, by, bz = b
@@ -48,7 +49,10 @@ def quat_wxyz_to_matrix(quat: np.ndarray | tuple[float, ...]) -> np.ndarray:
     """Rotation matrix of a (w, x, y, z) quaternion (normalised first)."""
     w, x, y, z = (float(c) for c in quat)
     norm = (w * w + x * x + y * y + z * z) ** 0.5
-    w, x, y, z = w / norm, x / norm, y / norm, z / norm
+    return _unit_quat_wxyz_to_matrix(w / norm, x / norm, y / norm, z / norm)
+
+
+def _unit_quat_wxyz_to_matrix(w: float, x: float, y: float, z: float) -> np.ndarray:
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
@@ -72,14 +76,23 @@ def zmp_from_foot_wrenches(sole_positions: np.ndarray, sole_rotations: np.ndarra
     p_i + (−M_iy, M_ix) / F_iz and the ZMP is Σ_i CoP_i F_iz / Σ_i F_iz (eq. (4): x_L + x_LCOP, etc.).
     Returns (zmp_xy, total ground force in the world); the ZMP is NaN when Σ F_z < min_normal_force.
     """
-    world = np.matmul(sole_rotations, wrenches.reshape(-1, 2, 3).transpose(0, 2, 1))  # (k, 3, [force, moment])
-    total = world[:, :, 0].sum(axis=0)
-    if total[2] < min_normal_force:
+    # in floats: a few feet's 3-vectors cost numpy more in call overhead than in arithmetic
+    fx = fy = fz = mx = my = zx = zy = 0.0
+    for (px, py, _), rotation, (f0, f1, f2, m0, m1, m2) in zip(sole_positions.tolist(), sole_rotations.tolist(),
+                                                                 wrenches.tolist(), strict=True):
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation
+        foot_fz = r20 * f0 + r21 * f1 + r22 * f2
+        fx += r00 * f0 + r01 * f1 + r02 * f2
+        fy += r10 * f0 + r11 * f1 + r12 * f2
+        fz += foot_fz
+        mx += r00 * m0 + r01 * m1 + r02 * m2
+        my += r10 * m0 + r11 * m1 + r12 * m2
+        zx += foot_fz * px
+        zy += foot_fz * py
+    total = np.array([fx, fy, fz])
+    if fz < min_normal_force:
         return np.full(2, np.nan), total
-    moment = world[:, :, 1].sum(axis=0)
-    fz = world[:, 2, 0]
-    numerator = fz @ sole_positions[:, :2] + (-moment[1], moment[0])
-    return numerator / total[2], total
+    return np.array([(zx - my) / fz, (zy + mx) / fz]), total
 
 
 class JointTorqueWrenchObserver:
@@ -216,7 +229,7 @@ class CogKalmanFilter:
         self.kf.R = np.kron(np.eye(2), sensor_cov)
         self.initialised = False
         self.steady = False
-        self._steady_step: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._steady_step: np.ndarray | None = None   # [(I − KH)F, (I − KH)B, K]: 6 x (6 + 2 + 6)
 
     def reset(self) -> None:
         self.initialised = False
@@ -229,22 +242,23 @@ class CogKalmanFilter:
         x ← (I − KH)F x + (I − KH)B u + K z."""
         kf = self.kf
         closed = np.eye(kf.dim_x) - kf.K @ kf.H
-        self._steady_step = (closed @ kf.F, closed @ kf.B, kf.K.copy())
+        self._steady_step = np.hstack([closed @ kf.F, closed @ kf.B, kf.K])
         self.steady = True
 
     def update(self, com_xy: np.ndarray, zmp_xy: np.ndarray, com_acc_xy: np.ndarray,
                zmp_rate_xy: np.ndarray) -> np.ndarray:
         """One predict/update; returns the state as a (2, 3) array: rows x, y; columns COG, COG rate, ZMP."""
-        z = np.array([com_xy[0], zmp_xy[0], com_acc_xy[0], com_xy[1], zmp_xy[1], com_acc_xy[1]])
+        (cx, cy), (px, py), (ax, ay) = com_xy.tolist(), zmp_xy.tolist(), com_acc_xy.tolist()
+        if self.steady:
+            x = self._steady_step @ np.array([*self.kf.x[:, 0].tolist(), *zmp_rate_xy.tolist(),
+                                              cx, px, ax, cy, py, ay])
+            self.kf.x = x.reshape(6, 1)
+            return x.reshape(2, 3).copy()
+        z = np.array([cx, px, ax, cy, py, ay])
         if not self.initialised:
             self.kf.x = np.array([[com_xy[0]], [0.0], [zmp_xy[0]], [com_xy[1]], [0.0], [zmp_xy[1]]])
             self.kf.P = self.kf.R[[0, 0, 1, 3, 3, 4], [0, 0, 1, 3, 3, 4]] * np.eye(6)
             self.initialised = True
-        elif self.steady:
-            transition, control, gain = self._steady_step
-            x = transition @ self.kf.x[:, 0] + control @ zmp_rate_xy + gain @ z
-            self.kf.x = x.reshape(6, 1)
-            return x.reshape(2, 3).copy()
         else:
             gain = self.kf.K.copy()
             self.kf.predict(u=zmp_rate_xy.reshape(2, 1))
@@ -306,13 +320,13 @@ class EstimatedState:
 
     def __post_init__(self) -> None:
         # computed once per tick and read by many, so read-only
-        cog, terms = self.cog, self.terms
-        for name, value in (("com", [cog[0, 0], cog[1, 0], terms.com[2]]),
-                            ("com_velocity", [cog[0, 1], cog[1, 1], terms.com_velocity[2]]),
-                            ("zmp", [cog[0, 2], cog[1, 2]])):
-            array = np.array(value)
-            array.flags.writeable = False
-            object.__setattr__(self, name, array)
+        (x, xd, xz), (y, yd, yz) = self.cog.tolist()
+        terms = self.terms
+        rows = np.array([[x, y, float(terms.com[2])], [xd, yd, float(terms.com_velocity[2])], [xz, yz, 0.0]])
+        rows.flags.writeable = False   # (its rows, views, inherit that)
+        object.__setattr__(self, "com", rows[0])
+        object.__setattr__(self, "com_velocity", rows[1])
+        object.__setattr__(self, "zmp", rows[2, :2])
 
 
 class StateEstimator:
@@ -369,11 +383,12 @@ class StateEstimator:
         self._last_slip: tuple[int, float] | None = None   # (foot index, time) of the last re-anchored slide
 
     def _base_rotation(self, imu_quat: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float, float]]:
-        w, x, y, z = quat_multiply(tuple(imu_quat.tolist()), self._base_in_imu)
+        w, x, y, z = quat_multiply(imu_quat.tolist(), self._base_in_imu)
         norm = (w * w + x * x + y * y + z * z) ** 0.5
         if not norm > 0.5:
             raise ValueError(f"IMU quaternion {imu_quat} is not a rotation")
-        return quat_wxyz_to_matrix((w, x, y, z)), (x / norm, y / norm, z / norm, w / norm)
+        w, x, y, z = w / norm, x / norm, y / norm, z / norm
+        return _unit_quat_wxyz_to_matrix(w, x, y, z), (x, y, z, w)
 
     def update(self, state: RobotState, zmp_rate_reference: np.ndarray | None = None,
                lifting: tuple[str, ...] = ()) -> EstimatedState:
@@ -443,12 +458,14 @@ class StateEstimator:
         else:
             wrenches = self.observer.update(terms, state.tau,
                                             [terms.contacts[f].jacobian for f in self._sole_frames])
-        normal_forces = (rotations[:, 2, :] * wrenches[:, :3]).sum(axis=1).tolist()   # world f_z per foot
+        wrench_rows = wrenches.tolist()
+        normal_forces = [r[0] * w[0] + r[1] * w[1] + r[2] * w[2]   # world f_z per foot
+                         for r, w in zip(rotations[:, 2, :].tolist(), wrench_rows, strict=True)]
         loads = [max(fz, 0.0) for fz in normal_forces]
         # one tick's ratio is noisy (with sensor noise the two feet's swapped from tick to tick during a slide)
         alpha = self._friction_alpha
         self._friction_use = [use + alpha * (math.hypot(w[0], w[1]) / max(w[2], 1e-6) - use)
-                              for use, w in zip(self._friction_use, wrenches.tolist(), strict=True)]
+                              for use, w in zip(self._friction_use, wrench_rows, strict=True)]
         total = sum(loads)
         self._load_share = [load / total for load in loads] if total > 1e-6 else [1.0 / len(loads)] * len(loads)
         stance = self.contacts.update(dict(zip(self.feet, normal_forces, strict=True)))

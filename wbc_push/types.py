@@ -42,11 +42,10 @@ class RobotState:
 
     def is_finite(self) -> bool:
         """True when every reading is finite (a sum is finite only if all its terms are)."""
-        total = self.t + self.q.sum() + self.dq.sum() + self.tau.sum() + self.imu_quat.sum() \
-            + self.imu_gyro.sum() + self.imu_acc.sum()
+        readings = [self.q, self.dq, self.tau, self.imu_quat, self.imu_gyro, self.imu_acc]
         if self.foot_wrenches is not None:
-            total += self.foot_wrenches.sum()
-        return math.isfinite(total)
+            readings.append(self.foot_wrenches.ravel())
+        return math.isfinite(self.t + float(np.concatenate(readings).sum()))
 
 
 @dataclass(frozen=True)
