@@ -177,14 +177,14 @@ class JointTorqueWrenchObserver:
         JJt = J @ J.T
         rhs = J @ generalised
         raw = self._solve(JJt, rhs).reshape(len(jacobians), 6)
-        implausible = np.abs(raw[:, 2]) > self.max_normal_force
+        implausible = [abs(fz) > self.max_normal_force for fz in raw[:, 2].tolist()]
         if self._wrenches is None:
-            self._wrenches = np.where(implausible[:, None], 0.0, raw)
+            self._wrenches = np.where(np.array(implausible)[:, None], 0.0, raw)
         else:
-            if implausible.any():
+            if any(implausible):
                 raw[implausible] = self._wrenches[implausible]
             self._wrenches = self._wrenches + self.alpha * (raw - self._wrenches)
-        self.rejected += int(implausible.sum())
+        self.rejected += sum(implausible)
         return self._wrenches.copy()
 
 

@@ -47,21 +47,27 @@ def contact_wrench_inequalities(foot: FootSpec, mu: float, margin: float,
     return np.array(rows, float), bounds
 
 
-@dataclass(frozen=True)
+@dataclass
 class _Layout:
-    """Per-stance templates (copied each tick) and scratch buffers (overwritten each tick)."""
+    """The problem's arrays for one stance, kept from tick to tick: each build rewrites the rows and entries
+    that change (the rest, such as the contact rows, the zero blocks and the wrench regularisation, was
+    written once). `H_start` is the Hessian's acceleration block before the dense tasks: the acceleration
+    regularisation plus the posture weight `posture_weight` on the actuated joints."""
 
     nx: int
+    H: np.ndarray
+    g: np.ndarray
+    A: np.ndarray
+    b: np.ndarray
     C: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
-    H0: np.ndarray
-    joint_diagonal: np.ndarray   # flat indices of H's actuated-joint diagonal entries
-    A: np.ndarray
-    jacobian: np.ndarray
-    drift: np.ndarray
     lb: np.ndarray
     ub: np.ndarray
+    jacobian: np.ndarray
+    drift: np.ndarray
+    H_start: np.ndarray
+    posture_weight: float
 
 
 @dataclass(frozen=True)
@@ -150,24 +156,27 @@ class WholeBodyQP:
             C[row: row + W.shape[0], nv + WRENCH * i: nv + WRENCH * (i + 1)] = W
             upper[row: row + W.shape[0]] = w
             row += W.shape[0]
-        H0 = np.diag(np.concatenate([np.full(nv, self.config.acceleration_weight),
-                                     np.tile(self.config.wrench_weight, len(stance))]))
+        H = np.diag(np.concatenate([np.full(nv, self.config.acceleration_weight),
+                                    np.tile(self.config.wrench_weight, len(stance))]))
         n_eq = BASE_DOFS + WRENCH * len(stance)
-        joint_diagonal = np.arange(BASE_DOFS, nv) * (nx + 1)
-        layout = _Layout(nx, C, lower, upper, H0, joint_diagonal, np.zeros((n_eq, nx)),
-                         np.zeros((n_eq - BASE_DOFS, nv)), np.zeros(n_eq - BASE_DOFS), np.full(nx, -INFINITY),
-                         np.full(nx, INFINITY))
+        layout = _Layout(nx, H, np.zeros(nx), np.zeros((n_eq, nx)), np.zeros(n_eq), C, lower, upper,
+                         np.full(nx, -INFINITY), np.full(nx, INFINITY), np.zeros((n_eq - BASE_DOFS, nv)),
+                         np.zeros(n_eq - BASE_DOFS), np.zeros((nv, nv)), math.nan)
         self._layouts[stance] = layout
         return layout
 
     def build(self, terms: ModelTerms, stance: tuple[str, ...]) -> QpProblem:
+        """The problem of this tick. Its arrays are this QP's buffers for the stance: valid until the next
+        build for the same stance (the solver copies what it keeps)."""
         nv, n = self.nv, self.n_joints
         layout = self._layout(stance)
-        nx = layout.nx
-        H = layout.H0.copy()
-        g = np.zeros(nx)
+        H, g = layout.H, layout.g
         # the posture task, A = [0 I] on the joints: w on H's joint diagonal, −w b on g
-        H.flat[layout.joint_diagonal] += self.posture.weight
+        if layout.posture_weight != self.posture.weight:
+            layout.H_start[:] = np.diag(np.full(nv, self.config.acceleration_weight))
+            layout.H_start.flat[BASE_DOFS * (nv + 1)::nv + 1] += self.posture.weight
+            layout.posture_weight = self.posture.weight
+        g[:BASE_DOFS] = 0.0
         g[BASE_DOFS:nv] = -self.posture.weight * self.posture.joint_accelerations(terms)
 
         # All dense tasks at once: H += Aᵀ W A, g −= Aᵀ W b.
@@ -182,7 +191,7 @@ class WholeBodyQP:
             w_tasks[row: row + k] = task.weight
             row += k
         WA_t = A_tasks[:row].T * w_tasks[:row]
-        H[:nv, :nv] += WA_t @ A_tasks[:row]
+        np.add(layout.H_start, WA_t @ A_tasks[:row], out=H[:nv, :nv])
         g[:nv] -= WA_t @ b_tasks[:row]
 
         jac = layout.jacobian
@@ -193,23 +202,21 @@ class WholeBodyQP:
             drift[WRENCH * i: WRENCH * (i + 1)] = contact.drift
         M, h = terms.mass_matrix, terms.nonlinear
         jac_t = jac.T
-        A = layout.A.copy()
+        A, b = layout.A, layout.b
         A[:BASE_DOFS, :nv] = M[:BASE_DOFS]
-        A[:BASE_DOFS, nv:] = -jac_t[:BASE_DOFS]
+        np.negative(jac_t[:BASE_DOFS], out=A[:BASE_DOFS, nv:])
         A[BASE_DOFS:, :nv] = jac
-        b = np.empty(A.shape[0])
-        b[:BASE_DOFS] = -h[:BASE_DOFS]
+        np.negative(h[:BASE_DOFS], out=b[:BASE_DOFS])
         b[BASE_DOFS:] = -drift - self.config.stance_velocity_gain * (jac @ terms.v)
 
-        C = layout.C.copy()
+        C, lower, upper = layout.C, layout.lower, layout.upper
         C[:n, :nv] = M[BASE_DOFS:]
-        C[:n, nv:] = -jac_t[BASE_DOFS:]
-        lower, upper = layout.lower.copy(), layout.upper.copy()
+        np.negative(jac_t[BASE_DOFS:], out=C[:n, nv:])
         tau0 = h[BASE_DOFS:]
-        lower[:n] = -self.tau_limit - tau0
-        upper[:n] = self.tau_limit - tau0
+        np.subtract(-self.tau_limit, tau0, out=lower[:n])
+        np.subtract(self.tau_limit, tau0, out=upper[:n])
 
-        lb, ub = layout.lb.copy(), layout.ub.copy()
+        lb, ub = layout.lb, layout.ub
         lb[BASE_DOFS:nv], ub[BASE_DOFS:nv] = self.joint_acceleration_bounds(terms.q[7:], terms.v[BASE_DOFS:])
         return QpProblem(H, g, A, b, C, lower, upper, lb, ub)
 

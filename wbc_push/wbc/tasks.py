@@ -170,15 +170,15 @@ class SwingFootTask(_WeightedTask):
     def rows(self, terms: ModelTerms) -> tuple[np.ndarray, np.ndarray]:
         c = terms.contacts[self.frame]
         R, J = c.rotation, c.jacobian
-        local_velocity = J @ terms.v
-        linear, angular = local_velocity[:3], local_velocity[3:]
         A = np.empty((6, J.shape[1]))
         np.matmul(R, J[:3], out=A[:3])
         np.matmul(R, J[3:], out=A[3:])
-        # columns, rotated to the world at once: linear drift, angular drift, linear and angular velocity
-        world = R @ np.array([c.drift[:3] + cross3(angular, linear), c.drift[3:], linear, angular]).T
+        velocity = A @ terms.v                        # world (linear; angular)
+        linear, angular = velocity[:3], velocity[3:]
+        drift = R @ c.drift.reshape(2, 3).T          # world columns: spatial linear drift, angular drift
         b = np.empty(6)
+        # classical linear drift: the spatial one plus ω × v (both rotate to the world alike)
         b[:3] = (self.acceleration + self.kp[:3] * (self.position - c.translation)
-                 + self.kd[:3] * (self.velocity - world[:, 2]) - world[:, 0])
-        b[3:] = self.kp[3:] * pin.log3(self.rotation @ R.T) - self.kd[3:] * world[:, 3] - world[:, 1]
+                 + self.kd[:3] * (self.velocity - linear) - drift[:, 0] - cross3(angular, linear))
+        b[3:] = self.kp[3:] * pin.log3(self.rotation @ R.T) - self.kd[3:] * angular - drift[:, 1]
         return A, b
