@@ -234,9 +234,9 @@ class PushRecoveryController:
             ref = self.gait.reference(est.t)
         self._swinging = (ref.swing, ref.swing_position[:2].copy()) if ref.swing is not None else None
         self._pattern_zmp = ref.zmp
-        z = self.qp.com.target[2]
-        self.qp.com.set_target(np.array([*ref.com, z]), np.array([*ref.com_velocity, 0.0]),
-                               np.array([*ref.com_acceleration, 0.0]))
+        z = float(self.qp.com.target[2])
+        self.qp.com.set_target(np.array([*ref.com.tolist(), z]), np.array([*ref.com_velocity.tolist(), 0.0]),
+                               np.array([*ref.com_acceleration.tolist(), 0.0]))
         self.planned_stance = ref.stance
         for name, task in self.qp.swing.items():
             task.active = name == ref.swing

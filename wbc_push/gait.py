@@ -67,6 +67,11 @@ class WalkingPattern:
     phases: tuple[Phase, ...]
     footsteps: tuple[Footstep, ...]
 
+    def __post_init__(self) -> None:
+        # `GaitPlayer.reference` hands out rows of these arrays themselves
+        for samples in (self.times, self.zmp, self.zmp_rate, self.com, self.com_velocity, self.com_acceleration):
+            samples.flags.writeable = False
+
     @property
     def duration(self) -> float:
         return float(self.times[-1])
@@ -366,15 +371,19 @@ class GaitPlayer:
                         end = end + share * move
             pos, vel, acc = swing_trajectory(start, end, self.swing_height, phase.duration, tr - phase.start)
         stance = ("left", "right") if finished else phase.stance
-        com, com_velocity = p.com[k] + r * delta, p.com_velocity[k] + dr * delta
-        com_acceleration, zmp = p.com_acceleration[k] + ddr * delta, p.zmp[k] + r * delta
+        com, com_velocity, com_acceleration = p.com[k], p.com_velocity[k], p.com_acceleration[k]
+        zmp, zmp_rate = p.zmp[k], p.zmp_rate[k]
+        if shifted and self.shift is not None:
+            com, com_velocity = com + r * delta, com_velocity + dr * delta
+            com_acceleration = com_acceleration + ddr * delta
+            zmp, zmp_rate = zmp + r * delta, zmp_rate + dr * delta
         for adj in self.adjustments if shifted else ():
             c, dc, ddc, dp = adj.offsets(tr)
             d = adj.delta
             com, com_velocity, com_acceleration = com + c * d, com_velocity + dc * d, com_acceleration + ddc * d
             zmp = zmp + dp * d
-        return GaitReference(com, com_velocity, com_acceleration, zmp, p.zmp_rate[k] + dr * delta,
-                             stance, swing, pos, vel, acc, steps_done, finished)
+        return GaitReference(com, com_velocity, com_acceleration, zmp, zmp_rate, stance, swing, pos, vel, acc,
+                             steps_done, finished)
 
 
 @dataclass(frozen=True)
