@@ -177,3 +177,20 @@ def test_a_warm_start_that_fails_is_solved_again_from_scratch(g1, tasks):
     run.run_until(3.9)
     assert run.controller.capture_steps and not run.fell
     assert run.controller.stats.qp_failures == 0
+
+
+def test_a_reused_problem_equals_a_fresh_one_after_other_stances_and_a_new_posture_weight(g1, tasks):
+    """`build` rewrites its per-stance buffers in place: what another stance's build or an earlier tick left
+    in them, or a changed posture weight, must not leak into the next problem."""
+    rng = np.random.default_rng(3)
+    reused = _standing_qp(g1, tasks.wbc)
+    for stance in (STANCE, ("left",), STANCE):
+        reused.build(_terms(g1, reused, rng, 0.05, 0.5), stance)
+    reused.posture.weight *= 3.0
+    fresh = _standing_qp(g1, tasks.wbc)
+    fresh.posture.weight = reused.posture.weight
+    terms = _terms(g1, fresh, rng, 0.05, 0.5)
+    for stance in (STANCE, ("left",)):
+        expected, got = fresh.build(terms, stance), reused.build(terms, stance)
+        for field in dataclasses.fields(expected):
+            assert np.array_equal(getattr(expected, field.name), getattr(got, field.name)), (stance, field.name)
