@@ -44,12 +44,12 @@ class Simulation:
         self.pushes: list[PushSpec] = []
         self._push_body = {}
         self._foot_body_set = set(self.index.foot_bodies)
-        self._is_foot_body = np.zeros(self.model.nbody, dtype=bool)
-        self._is_foot_body[list(self.index.foot_bodies)] = True
         self._foot_bodies = np.array(self.index.foot_bodies)
         # geom pair (a, b) as a·ngeom + b -> whether it is the floor against a robot geom that is not a foot's
         ngeom, floor = self.model.ngeom, self.index.floor_geom
-        not_foot = ~self._is_foot_body[self.model.geom_bodyid]
+        is_foot_body = np.zeros(self.model.nbody, dtype=bool)
+        is_foot_body[list(self.index.foot_bodies)] = True
+        not_foot = ~is_foot_body[self.model.geom_bodyid]
         not_foot[floor] = False
         self._non_foot_floor_pair = np.zeros((ngeom, ngeom), dtype=bool)
         self._non_foot_floor_pair[floor, :] = self._non_foot_floor_pair[:, floor] = not_foot

@@ -289,8 +289,8 @@ class TrialRun:
 
         The copy is a forked process (the same memory, so the result of a fresh `run_trial` with `push` and
         `variant`, to the last bits of rounding, which numpy's array alignment varies from process to process);
-        this run stays where it is, for the next push. Only for runs stopped
-        before the push began. Where `os.fork` does not exist, the trial is rerun from the start instead.
+        this run stays where it is, for the next push. Only for runs stopped before the push began. Where
+        `os.fork` does not exist, the trial is rerun from the start instead.
         """
         if self.spec.push is None or self.bound is not None:
             raise ValueError("finish_forked needs a push trial stopped before its push began")
