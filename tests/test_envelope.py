@@ -16,7 +16,10 @@ from hypothesis import strategies as st
 from wbc_push.cli import main
 from wbc_push.envelope import (
     CSV_FIELDS,
+    KNOWN_KEY,
+    REUSED_KEY,
     Cell,
+    KnownTrials,
     bisect_threshold,
     directions,
     envelope_row,
@@ -207,6 +210,44 @@ def test_a_cell_started_from_another_variant_waits_for_its_row(tmp_path):
         run_envelope(cells, stub_cell, tmp_path, progress=False, start_from={"no-regulator": "full", "full": "pd"})
 
 
+class SharingTrials(Recording):
+    """`stub_cell` whose full cells hand their (stub) trials to the cells that start from them."""
+
+    def __call__(self, cell: Cell) -> dict:
+        row = super().__call__(cell)
+        if cell.variant == "full":
+            row[KNOWN_KEY] = KnownTrials(((0, 0.3, True),), tuple((k, BOUNDS[k]) for k in BOUNDS))
+        row[REUSED_KEY] = 0 if cell.known is None else 1
+        return row
+
+
+def test_a_cell_gets_the_trials_of_the_full_cell_it_starts_from_and_no_private_key_leaves(tmp_path, capsys):
+    cells = make_cells(["full", "no-regulator", "no-stepping"], "stand", 2, [0.0])
+    sharing = SharingTrials()
+    rows = run_envelope(cells, sharing, tmp_path, progress=True, start_from={"no-regulator": "full",
+                                                                             "no-stepping": "full"})
+    for c in sharing.calls:
+        # only a no-regulator cell may take the full controller's unregulated trials as its own
+        assert (c.known is not None) == (c.variant == "no-regulator")
+        if c.known is not None:
+            assert c.known.outcome(0, 0.3) is True and c.known.outcome(1, 0.3) is None
+            assert c.known.outcome(0, 0.3 + 1e-12) is None
+    assert all(KNOWN_KEY not in r and REUSED_KEY not in r for r in rows)
+    def order(r: dict) -> tuple:
+        return r["variant"], r["direction_deg"]
+
+    assert sorted(rows, key=order) == sorted(read_envelope_csv(tmp_path / "envelope.csv"), key=order)
+    assert "2 trials not run" in capsys.readouterr().err
+    # resumed, a full row read back from the CSV has no trials to give: the cell runs its own
+    kept = [r for r in rows if r["variant"] == "full"]
+    (tmp_path / "envelope.csv").write_text(",".join(CSV_FIELDS) + "\n" + "".join(
+        ",".join("" if r[k] is None else str(r[k]) for k in CSV_FIELDS) + "\n" for r in kept))
+    again = SharingTrials()
+    assert run_envelope(cells, again, tmp_path, resume=True, progress=False,
+                        start_from={"no-regulator": "full", "no-stepping": "full"}) == rows
+    assert all(c.known is None for c in again.calls)
+
+
 def test_cells_started_from_others_run_on_parallel_workers(tmp_path):
     cells = make_cells(["full", "no-regulator"], "stand", 4, [0.0])
     rows = run_envelope(cells, stub_cell, tmp_path, workers=2, progress=False, start_from={"no-regulator": "full"})
@@ -285,6 +326,10 @@ def test_envelope_cli_rejects_a_variant_that_cannot_walk(tmp_path, capsys):
     assert "pd" in capsys.readouterr().err
 
 
+def csv_part(row: dict) -> dict:
+    return {k: row[k] for k in CSV_FIELDS}
+
+
 def test_cells_of_one_group_share_the_run_up_to_the_push_with_the_same_rows(monkeypatch):
     from wbc_push import envelope
     from wbc_push.envelope import TrialCellEvaluator
@@ -299,10 +344,30 @@ def test_cells_of_one_group_share_the_run_up_to_the_push_with_the_same_rows(monk
     right = evaluate(Cell("full", "stand", 0.0, 270.0))
     assert len(runs_to_push) == 1                          # the second cell forked the first one's run
     monkeypatch.setattr(envelope, "_pre_push_runs", {})
-    assert evaluate(Cell("full", "stand", 0.0, 270.0)) == right   # as from a fresh run
+    # as from a fresh run (to the CSV's rounding: whether the regulator acted before a capture step took over
+    # may differ in the last bits, so the trials a row hands on can)
+    assert csv_part(evaluate(Cell("full", "stand", 0.0, 270.0))) == csv_part(right)
     assert len(runs_to_push) == 2
     assert left["direction_deg"] == 90.0 and right["direction_deg"] == 270.0 and right["trials"] == 1
     # a no-regulator cell of the same group forks the full controller's run too (nothing acted before the push)
     unregulated = evaluate(Cell("no-regulator", "stand", 0.0, 270.0))
     assert len(runs_to_push) == 2 and unregulated["variant"] == "no-regulator"
     assert unregulated["dv_max_mps"] == right["dv_max_mps"] == 0.4   # both take 0.4 m/s sideways
+
+
+def test_a_walking_no_regulator_cell_takes_the_full_cells_trials_and_gets_the_same_row(monkeypatch):
+    from wbc_push import envelope
+    from wbc_push.envelope import TrialCellEvaluator
+
+    monkeypatch.setattr(envelope, "_pre_push_runs", {})
+    evaluate = TrialCellEvaluator(high=0.3, tolerance=0.3, steps=2)   # one trial per cell
+    full = evaluate(Cell("full", "walk", 0.5, 0.0))
+    known = full[KNOWN_KEY]
+    assert [(seed, dv) for seed, dv, _ in known.outcomes] == [(0, 0.3)]   # walking, the regulator stays off
+    own = evaluate(Cell("no-regulator", "walk", 0.5, 0.0, start_dv=full["dv_max_mps"]))
+    taken = evaluate(Cell("no-regulator", "walk", 0.5, 0.0, start_dv=full["dv_max_mps"], known=known))
+    assert own[REUSED_KEY] == 0 and taken[REUSED_KEY] == taken["trials"] >= 1
+    assert csv_part(taken) == csv_part(own)
+    # a standing push is regulated: its trial stands for no other variant
+    standing = evaluate(Cell("full", "stand", 0.0, 0.0))
+    assert standing[KNOWN_KEY].outcomes == ()

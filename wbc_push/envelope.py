@@ -178,6 +178,26 @@ CSV_FIELDS = ("variant", "gait", "phase", "direction_deg", "dv_max_mps", "bound_
 BOUND_KEYS = ("bound_dv0_mps", "bound_dv1_mps", "bound_dvN_mps")
 FRACTION_KEYS = ("fraction_of_bound_0", "fraction_of_bound_1", "fraction_of_bound_N")
 _FLOAT_FIELDS = ("phase", "direction_deg", "dv_max_mps", *BOUND_KEYS, *FRACTION_KEYS)
+# a row's keys beside the CSV's, from the evaluator to `run_envelope` (never written, dropped from its rows)
+KNOWN_KEY = "_known_trials"      # KnownTrials for the cells that start from this one
+REUSED_KEY = "_reused_trials"    # how many of the row's trials were known ones, not run
+
+
+@dataclass(frozen=True)
+class KnownTrials:
+    """Trials a cell need not run: the outcomes (seed, ΔV, recovered) of another variant's trials that computed
+    exactly what this cell's variant computes (`SAME_UNTIL_DIFFERENT`: a full controller whose regulator never
+    acted is a no-regulator one, tick for tick), and that cell's capturability bounds (the same state at the
+    push)."""
+
+    outcomes: tuple[tuple[int, float, bool], ...]
+    bounds: tuple[tuple[str, float | None], ...]
+
+    def outcome(self, seed: int, dv: float) -> bool | None:
+        for s, x, ok in self.outcomes:
+            if s == seed and x == dv:
+                return ok
+        return None
 
 
 @dataclass(frozen=True)
@@ -190,6 +210,7 @@ class Cell:
     phase: float
     direction_deg: float
     start_dv: float | None = field(default=None, compare=False)
+    known: KnownTrials | None = field(default=None, compare=False)
 
     @property
     def key(self) -> tuple[str, str, float, float]:
@@ -251,7 +272,9 @@ class TrialCellEvaluator:
     of them, the most recent groups) for the next cell of the same variant, gait and phase: cells come in
     that order, and a forked copy leaves the run it was forked from untouched. A no-regulator cell forks the
     full controller's run (`SAME_UNTIL_DIFFERENT`: until its regulator first acts, the full controller
-    computes what the no-regulator one does), made into a no-regulator one in the copy."""
+    computes what the no-regulator one does), made into a no-regulator one in the copy. So a full cell's trial
+    in which the regulator never acted is that no-regulator trial: the full row hands such trials on
+    (`KNOWN_KEY`), and the no-regulator cell that starts from it (`Cell.known`) takes their outcomes."""
 
     robot: str = "g1"
     tasks: str = "default"
@@ -284,7 +307,18 @@ class TrialCellEvaluator:
                 del _pre_push_runs[next(iter(_pre_push_runs))]
             return run
 
+        shares = cell.variant in SAME_UNTIL_DIFFERENT.values()   # its unregulated trials stand for another's
+        same_trials: list[tuple[int, float, bool]] = []
+        reused = 0
+
         def recovered(seed: int, dv: float) -> bool:
+            nonlocal reused
+            known = cell.known.outcome(seed, dv) if cell.known is not None else None
+            if known is not None:
+                reused += 1
+                if not bounds:
+                    bounds.update(dict(cell.known.bounds))
+                return known
             same = SAME_UNTIL_DIFFERENT.get(cell.variant)
             run = pre_push_run(same, seed) if same is not None else None
             if run is None or not run.controller.can_become(cell.variant):
@@ -294,11 +328,17 @@ class TrialCellEvaluator:
             if not bounds:
                 # a robot that fell before the push began has no bounds at all: same as a bound of 0
                 bounds.update({k: result.metrics.get(k) for k in BOUND_KEYS})
+            if shares and result.metrics.get("regulated_ticks") == 0:
+                same_trials.append((seed, dv, bool(result.recovered)))
             return result.recovered
 
         dv_max, trials = seeds_minimum_threshold(recovered, self.seeds, 0.0, self.high, self.tolerance,
                                                  cell.start_dv)
-        return envelope_row(cell, dv_max, bounds, trials)
+        row = envelope_row(cell, dv_max, bounds, trials)
+        row[REUSED_KEY] = reused
+        if shares:
+            row[KNOWN_KEY] = KnownTrials(tuple(same_trials), tuple((k, bounds.get(k)) for k in BOUND_KEYS))
+        return row
 
 
 PRE_PUSH_CACHE = 12          # trial runs kept stopped at their push, per process (4 groups of 3 seeds)
@@ -458,16 +498,22 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
     if stream is not None and n_done:
         print(f"envelope: resuming, {n_done}/{total} cells already in {path}", file=stream, flush=True)
     started = time.monotonic()
-    evaluated = 0
+    evaluated = reused = 0
+    known_trials: dict[tuple, KnownTrials] = {}
     parallel = max(1, min(workers, len(todo)))
     with path.open("a", newline="") as f:
         writer = csv.writer(f)
 
         def record(row: dict) -> None:
-            nonlocal n_done, evaluated
+            nonlocal n_done, evaluated, reused
+            key = cell_key(row["variant"], row["gait"], row["phase"], row["direction_deg"])
+            known = row.pop(KNOWN_KEY, None)
+            if known is not None:
+                known_trials[key] = known
+            reused += row.pop(REUSED_KEY, 0)
             writer.writerow([_format(row[k]) for k in CSV_FIELDS])
             f.flush()
-            done[cell_key(row["variant"], row["gait"], row["phase"], row["direction_deg"])] = row
+            done[key] = row
             n_done += 1
             evaluated += 1
             if stream is not None:
@@ -479,13 +525,13 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
         for cell in todo:
             source = _start_source(cell, start_from, wanted)
             if source is None or source in done:
-                ready.append(_with_start(cell, source, done))
+                ready.append(_with_start(cell, source, done, known_trials))
             else:
                 waiting.setdefault(source, []).append(cell)
 
         def released(row: dict) -> list[Cell]:
             key = cell_key(row["variant"], row["gait"], row["phase"], row["direction_deg"])
-            return [_with_start(c, key, done) for c in waiting.pop(key, [])]
+            return [_with_start(c, key, done, known_trials) for c in waiting.pop(key, [])]
 
         # Local processes get one cell per free worker, those a finished row released first: a no-regulator
         # cell then follows its full one while the worker still keeps that cell's runs stopped at the push.
@@ -521,6 +567,9 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
                         queue.extendleft(reversed(released(row)))
             if interrupted:
                 raise KeyboardInterrupt
+    if stream is not None and reused:
+        print(f"envelope: {reused} trials not run: the same trial of the cell its search started from (its "
+              "regulator never acted)", file=stream, flush=True)
     return [done[c.key] for c in cells]
 
 
@@ -533,5 +582,15 @@ def _start_source(cell: Cell, start_from: Mapping[str, str] | None, wanted: set[
     return key if key in wanted else None
 
 
-def _with_start(cell: Cell, source: tuple | None, done: Mapping[tuple, dict]) -> Cell:
-    return cell if source is None else replace(cell, start_dv=float(done[source]["dv_max_mps"]))
+def _with_start(cell: Cell, source: tuple | None, done: Mapping[tuple, dict],
+                known_trials: Mapping[tuple, KnownTrials]) -> Cell:
+    """`cell` starting from its source's row: the search from its dv_max, and the source's trials that stand
+    for this cell's variant (only a cell evaluated in this run has them; a row read back by `--resume` not)."""
+    if source is None:
+        return cell
+    from wbc_push.controller import SAME_UNTIL_DIFFERENT
+
+    known = known_trials.get(source)
+    if known is not None and SAME_UNTIL_DIFFERENT.get(cell.variant) != source[0]:
+        known = None
+    return replace(cell, start_dv=float(done[source]["dv_max_mps"]), known=known)

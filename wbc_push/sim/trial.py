@@ -350,6 +350,8 @@ class TrialRun:
             metrics["push_detections"] = false_detections(arrays)
         if self.walking or spec.push is not None:
             metrics["steps_taken"] = int(getattr(controller, "steps_taken", 0))
+        if spec.push is not None and hasattr(controller, "regulated_ticks"):
+            metrics["regulated_ticks"] = int(controller.regulated_ticks)   # 0: the regulator never acted
         if self.walking:
             metrics["distance_m"] = float(sim.pelvis_position()[0] - self.pelvis0[0])
             tracking = self.tracking
