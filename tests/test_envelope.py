@@ -26,7 +26,6 @@ from wbc_push.envelope import (
     make_cells,
     read_envelope_csv,
     run_envelope,
-    search_below,
     search_from,
     seeds_minimum_threshold,
 )
@@ -68,22 +67,26 @@ def test_seed_minimum_matches_one_bisection_per_seed_with_fewer_trials(per_seed)
         return x <= per_seed[seed]
 
     minimum, trials = seeds_minimum_threshold(succeeds, (0, 1, 2), 0.0, 1.2, 0.01)
-    assert min(per_seed) - 0.01 <= minimum <= min(per_seed)
     assert trials == len(calls)
-    separate = sum(bisect_threshold(lambda x, t=t: x <= t, 0.0, 1.2, 0.01).trials for t in per_seed)
-    assert trials < separate
+    separate = [bisect_threshold(lambda x, t=t: x <= t, 0.0, 1.2, 0.01) for t in per_seed]
+    assert minimum == min(b.threshold for b in separate)     # on the bisection's grid, bit for bit
+    assert trials < sum(b.trials for b in separate)
 
 
-@pytest.mark.parametrize("threshold", [0.0, 0.004, 0.2, 0.495, 0.4999])
-def test_search_below_finds_a_threshold_under_a_known_failure(threshold):
+@given(per_seed=st.lists(st.floats(-0.1, 1.3), min_size=1, max_size=4), start=st.none() | st.floats(0.0, 1.2))
+def test_every_seed_minimum_is_a_point_of_the_bisections_grid(per_seed, start):
+    minimum, _ = seeds_minimum_threshold(lambda s, x: x <= per_seed[s], range(len(per_seed)), 0.0, 1.2, 0.02,
+                                         start)
+    assert minimum == min(bisect_threshold(lambda x, t=t: x <= t, 0.0, 1.2, 0.02).threshold for t in per_seed)
+
+
+def test_a_search_from_a_start_known_to_fail_does_not_try_it():
+    bisected = bisect_threshold(lambda x: x <= 0.47, 0.0, 1.2, 0.02)      # 0.46875 ok, 0.4875 fails
     tried = []
-    found = search_below(lambda x: tried.append(x) or x <= threshold, 0.0, 0.5, 0.01)
-    assert 0.5 not in tried and found.threshold <= threshold < found.first_failure
-    assert found.first_failure - found.threshold == pytest.approx(0.01) or found.first_failure - found.threshold < 0.01
-    assert found.trials == len(tried)
-    if threshold >= 0.49:
-        assert found.trials == 1                  # just below the failure: one probe
-    assert found.trials <= 2 * bisect_threshold(lambda x: x <= threshold, 0.0, 0.5, 0.01, high_fails=True).trials
+    found = search_from(lambda x: tried.append(x) or x <= 0.47, 0.0, 1.2, 0.02, bisected.first_failure,
+                        start_fails=True)
+    assert (found.threshold, found.first_failure) == (bisected.threshold, bisected.first_failure)
+    assert tried == [bisected.threshold] and found.trials == 1
 
 
 @given(threshold=st.floats(-0.1, 1.3), start=st.floats(-0.2, 1.5), tolerance=st.sampled_from([0.01, 0.02, 0.05]))

@@ -61,28 +61,8 @@ def bisect_threshold(succeeds: Callable[[float], bool], low: float, high: float,
     return BisectionResult(ok, bad, trials)
 
 
-def search_below(succeeds: Callable[[float], bool], low: float, high: float, tolerance: float
-                 ) -> BisectionResult:
-    """`bisect_threshold` on [low, high] with `high` known to fail, for a threshold expected just below it:
-    probes high − tolerance, high − 2·tolerance, high − 4·tolerance, ... until one succeeds (or the next
-    would reach `low`, assumed to succeed), then bisects between it and the lowest failure. One trial when
-    the threshold is within `tolerance` of `high`; about twice a bisection's when it is near `low`."""
-    if not low < high or tolerance <= 0:
-        raise ValueError(f"need low < high and tolerance > 0, got {low}, {high}, {tolerance}")
-    bad, step, trials = high, tolerance, 0
-    ok = low
-    while high - step > low:
-        trials += 1
-        if succeeds(high - step):
-            ok = high - step
-            break
-        bad, step = high - step, 2.0 * step
-    found = bisect_threshold(succeeds, ok, bad, tolerance, high_fails=True)
-    return BisectionResult(found.threshold, found.first_failure, trials + found.trials)
-
-
-def search_from(succeeds: Callable[[float], bool], low: float, high: float, tolerance: float, start: float
-                ) -> BisectionResult:
+def search_from(succeeds: Callable[[float], bool], low: float, high: float, tolerance: float, start: float,
+                start_fails: bool = False) -> BisectionResult:
     """`bisect_threshold`'s answer on [low, high], searched from a first guess `start`.
 
     The values a bisection can try lie on the grid x_j = low + j·δ, δ = (high − low) / 2^k, with k the
@@ -91,7 +71,8 @@ def search_from(succeeds: Callable[[float], bool], low: float, high: float, tole
     succeeds or `low` (assumed to succeed) is reached, then bisects the bracket on the grid. With success
     monotone the answer is the bisection's, bit for bit: the largest grid point that succeeds (`high` if it
     does), with the next one up as the first failure. A start within a grid point of the threshold takes 2
-    trials, where the bisection takes k + 1."""
+    trials, where the bisection takes k + 1. `start_fails`: the grid point nearest `start` is known to fail
+    and is not tried."""
     if not low < high or tolerance <= 0:
         raise ValueError(f"need low < high and tolerance > 0, got {low}, {high}, {tolerance}")
     halvings = 0
@@ -118,7 +99,7 @@ def search_from(succeeds: Callable[[float], bool], low: float, high: float, tole
 
     first = min(max(round((start - low) * n / (high - low)), 1), n)
     ok, bad, step = 0, first, 1
-    if tried(first):
+    if not start_fails and tried(first):
         ok = first
         while True:
             if ok == n:
@@ -149,9 +130,10 @@ def seeds_minimum_threshold(succeeds: Callable[[int, float], bool], seeds: Seque
 
     The first seed is bisected on [low, high] (searched from `start` when given: `search_from`). Every further
     seed is tried at the running minimum m: a seed that succeeds there has its own threshold at or above m
-    (monotone success), so the minimum stands; one that fails is searched on [low, m] from m down
-    (`search_below`: seeds differ by sensor noise only, so their thresholds are close). Returns (minimum,
-    trials run).
+    (monotone success), so the minimum stands; one that fails is searched from m down on the same bisection
+    grid (`search_from` with m known to fail: seeds differ by sensor noise only, so their thresholds are
+    close). Every answer is a point of that one grid, so two cells' answers compare point by point. Returns
+    (minimum, trials run).
     """
     minimum, trials = high, 0
     for i, seed in enumerate(seeds):
@@ -165,7 +147,7 @@ def seeds_minimum_threshold(succeeds: Callable[[int, float], bool], seeds: Seque
             trials += 1
             if succeeds(seed, minimum):
                 continue
-            found = search_below(lambda x, s=seed: succeeds(s, x), low, minimum, tolerance)
+            found = search_from(lambda x, s=seed: succeeds(s, x), low, high, tolerance, minimum, start_fails=True)
         minimum, trials = min(minimum, found.threshold), trials + found.trials
     return minimum, trials
 
