@@ -1,7 +1,8 @@
 """The regulator's trade-off: angular-momentum decay against ZMP excursion, swept over its task weight.
 
-    .venv/bin/python examples/regulator_tradeoff.py [--weights 0.3,1,3,10,30] [--frequencies HZ,...]
-        [--directions 0,90,180] [--dv 0.2] [--noise] [--workers 2] [--plot FILE.png] [--json]
+    .venv/bin/python examples/regulator_tradeoff.py [--robot g1] [--tasks default] [--weights 0.3,1,3,10,30]
+        [--frequencies HZ,...] [--directions 0,90,180] [--dv 0.2] [--noise] [--workers 2] [--plot FILE.png]
+        [--json]
 
 Issue 3 asks of the angular-momentum regulator (eq. 7) what the paper's Fig. 12 shows: after a standing
 pelvis push, `am_decay_s` (until |L| about the COG stays under 10 % of its peak) at least 30 % shorter and
@@ -27,6 +28,8 @@ from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
+from wbc_push.config import ConfigError
+from wbc_push.robot import load_robot
 from wbc_push.sim.trial import PushRequest, TrialSpec, run_trial
 from wbc_push.taskfile import TaskConfig, load_tasks
 
@@ -70,12 +73,12 @@ def meets_target(am_change: float | None, zmp_change: float | None, target: floa
     return am_change is not None and zmp_change is not None and am_change <= target and zmp_change <= target
 
 
-def _trial(job: tuple[str, str, float, float, bool, int, Setting | None]) -> dict[str, Any]:
-    tasks_name, variant, direction, dv, noise, seed, setting = job
+def _trial(job: tuple[str, str, str, float, float, bool, int, Setting | None]) -> dict[str, Any]:
+    robot, tasks_name, variant, direction, dv, noise, seed, setting = job
     tasks = load_tasks(tasks_name)
     if setting is not None:
         tasks = apply_setting(tasks, setting)
-    spec = TrialSpec(robot="g1", tasks=tasks_name, variant=variant, gait="stand",
+    spec = TrialSpec(robot=robot, tasks=tasks_name, variant=variant, gait="stand",
                      push=PushRequest(PUSH_BODY, direction, dv, PUSH_DURATION_S), seed=seed, noise=noise)
     result = run_trial(spec, tasks=tasks)
     return {"fell": bool(result.fell), "am_decay_s": result.metrics.get("am_decay_s"),
@@ -124,6 +127,7 @@ def plot(rows: Sequence[dict[str, Any]], path: str, target: float = TARGET_CHANG
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--robot", default="g1", help="robot file name or path (default: g1)")
     parser.add_argument("--tasks", default="default", help="task file name or path (default: default)")
     parser.add_argument("--weights", type=_floats, default=[0.3, 1.0, 3.0, 10.0, 30.0],
                         help="angular-momentum task weights to sweep (default 0.3,1,3,10,30)")
@@ -138,25 +142,34 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--plot", default=None, help="write the scatter plot here (PNG)")
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     args = parser.parse_args(argv)
-    load_tasks(args.tasks)   # a wrong task file fails here, with the loader's message, before any trial
+    try:   # a wrong robot or task file fails here, with the loader's message, before any trial
+        load_robot(args.robot)
+        load_tasks(args.tasks)
+    except ConfigError as exc:
+        parser.error(str(exc))
     if args.dv <= 0.0:
         parser.error(f"--dv must be > 0, got {args.dv}")
+    if any(w < 0.0 for w in args.weights):
+        parser.error(f"--weights must be >= 0 (a task weight), got {args.weights}")
+    if args.frequencies is not None and any(f <= 0.0 for f in args.frequencies):
+        parser.error(f"--frequencies must be > 0 Hz, got {args.frequencies}")
     settings = [Setting(w, f) for w in args.weights for f in (args.frequencies or [None])]
-    jobs = [(args.tasks, "no-regulator", d, args.dv, args.noise, args.seed, None) for d in args.directions]
-    jobs += [(args.tasks, "full", d, args.dv, args.noise, args.seed, s) for s in settings for d in args.directions]
+    common = (args.dv, args.noise, args.seed)
+    jobs = [(args.robot, args.tasks, "no-regulator", d, *common, None) for d in args.directions]
+    jobs += [(args.robot, args.tasks, "full", d, *common, s) for s in settings for d in args.directions]
     start = time.perf_counter()
     results: dict[tuple, dict[str, Any]] = {}
     with ProcessPoolExecutor(max(1, args.workers)) as pool:
         for i, (job, result) in enumerate(zip(jobs, pool.map(_trial, jobs), strict=True), 1):
             results[job] = result
-            print(f"regulator_tradeoff: {i}/{len(jobs)} trials  {job[1]} {job[2]:g}°"
-                  f"{'' if job[6] is None else '  ' + job[6].label()}  elapsed {time.perf_counter() - start:.0f} s",
+            print(f"regulator_tradeoff: {i}/{len(jobs)} trials  {job[2]} {job[3]:g}°"
+                  f"{'' if job[7] is None else '  ' + job[7].label()}  elapsed {time.perf_counter() - start:.0f} s",
                   file=sys.stderr, flush=True)
     rows = []
     for s in settings:
         for d in args.directions:
-            base = results[(args.tasks, "no-regulator", d, args.dv, args.noise, args.seed, None)]
-            full = results[(args.tasks, "full", d, args.dv, args.noise, args.seed, s)]
+            base = results[(args.robot, args.tasks, "no-regulator", d, *common, None)]
+            full = results[(args.robot, args.tasks, "full", d, *common, s)]
             am, zmp = (relative_change(full[k], base[k]) for k in ("am_decay_s", "zmp_p2p_m"))
             rows.append({"setting": s.label(), "weight": s.weight, "frequency_hz": s.frequency_hz,
                          "direction_deg": d, "fell": full["fell"] or base["fell"],
