@@ -236,6 +236,7 @@ def test_a_cell_gets_the_trials_of_the_full_cell_it_starts_from_and_no_private_k
             assert c.known.outcome(0, 0.3) is True and c.known.outcome(1, 0.3) is None
             assert c.known.outcome(0, 0.3 + 1e-12) is None
     assert all(KNOWN_KEY not in r and REUSED_KEY not in r for r in rows)
+
     def order(r: dict) -> tuple:
         return r["variant"], r["direction_deg"]
 
@@ -347,8 +348,8 @@ def test_cells_of_one_group_share_the_run_up_to_the_push_with_the_same_rows(monk
     right = evaluate(Cell("full", "stand", 0.0, 270.0))
     assert len(runs_to_push) == 1                          # the second cell forked the first one's run
     monkeypatch.setattr(envelope, "_pre_push_runs", {})
-    # as from a fresh run (to the CSV's rounding: whether the regulator acted before a capture step took over
-    # may differ in the last bits, so the trials a row hands on can)
+    # as from a fresh run, to the CSV's rounding (a fresh and a forked run may differ in the last bits, which
+    # the raw bounds and outcomes a row hands on to other cells keep)
     assert csv_part(evaluate(Cell("full", "stand", 0.0, 270.0))) == csv_part(right)
     assert len(runs_to_push) == 2
     assert left["direction_deg"] == 90.0 and right["direction_deg"] == 270.0 and right["trials"] == 1
