@@ -28,6 +28,8 @@ from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
+from push_evaluation import relative_change  # examples/, beside this script
+
 from wbc_push.config import ConfigError
 from wbc_push.robot import load_robot
 from wbc_push.sim.trial import PushRequest, TrialSpec, run_trial
@@ -62,13 +64,6 @@ def apply_setting(tasks: TaskConfig, setting: Setting) -> TaskConfig:
     return tasks
 
 
-def relative_change(value: float | None, baseline: float | None) -> float | None:
-    """(value − baseline) / baseline; None when either is missing or the baseline is zero."""
-    if value is None or baseline is None or baseline == 0.0:
-        return None
-    return (value - baseline) / baseline
-
-
 def meets_target(am_change: float | None, zmp_change: float | None, target: float = TARGET_CHANGE) -> bool:
     return am_change is not None and zmp_change is not None and am_change <= target and zmp_change <= target
 
@@ -90,6 +85,18 @@ def _floats(text: str) -> list[float]:
         return [float(x) for x in text.split(",") if x.strip()]
     except ValueError as exc:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got '{text}'") from exc
+
+
+def pct(x: float | None) -> str:
+    return "   —" if x is None else f"{100 * x:+5.0f}%"
+
+
+def sec(x: float | None) -> str:
+    return "—" if x is None else f"{x:.2f}"
+
+
+def mm(x: float | None) -> str:
+    return "—" if x is None else f"{1000 * x:.1f}"
 
 
 def plot(rows: Sequence[dict[str, Any]], path: str, target: float = TARGET_CHANGE) -> None:
@@ -189,15 +196,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     print(f"{'setting':<24} {'dir':>5} {'AM decay [s]':>20} {'change':>7} {'ZMP p2p [mm]':>17} {'change':>7}")
     for r in rows:
-        def pct(x: float | None) -> str:
-            return "   —" if x is None else f"{100 * x:+5.0f}%"
-
-        def sec(x: float | None) -> str:
-            return "—" if x is None else f"{x:.2f}"
-
-        def mm(x: float | None) -> str:
-            return "—" if x is None else f"{1000 * x:.1f}"
-
         print(f"{r['setting']:<24} {r['direction_deg']:5.0f} "
               f"{sec(r['am_decay_s']):>9} / {sec(r['am_decay_s_no_regulator']):<8} {pct(r['am_change']):>7} "
               f"{mm(r['zmp_p2p_m']):>7} / {mm(r['zmp_p2p_m_no_regulator']):<7} {pct(r['zmp_change']):>7}"
