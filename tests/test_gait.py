@@ -238,3 +238,18 @@ def test_the_same_reference_is_computed_once_until_the_walk_changes():
     player.adjust_step(t + 0.1, np.array([0.0, 0.05]), math.sqrt(9.81 / PARAMS.cog_height))
     assert player.reference(t + 0.2).com[1] > before.com[1]
     assert player.reference(t + 0.2, shifted=False).com == pytest.approx(plain.reference(t + 0.2).com)
+
+
+def test_a_final_hold_brings_the_cog_to_rest_on_the_stance_centre():
+    steps = plan_footsteps(LEFT, RIGHT, 4, PARAMS)
+    moving = walking_pattern(LEFT, RIGHT, steps, PARAMS, 0.002, final_double_support=1.5)
+    held = walking_pattern(LEFT, RIGHT, steps, PARAMS, 0.002, final_double_support=1.5, final_hold=1.0)
+    assert held.duration == moving.duration and held.zmp[-1] == pytest.approx(moving.zmp[-1])
+    # without the hold the last sample is still 10 mm short of the centre, at 0.04 m/s
+    assert np.linalg.norm(moving.com[-1] - moving.zmp[-1]) > 0.005 and np.linalg.norm(moving.com_velocity[-1]) > 0.02
+    assert np.linalg.norm(held.com[-1] - held.zmp[-1]) < 0.001 and np.linalg.norm(held.com_velocity[-1]) < 0.003
+    # the ZMP is on the centre for the whole hold
+    hold = held.times >= held.duration - 1.0 + 1e-9
+    assert np.abs(held.zmp[hold] - held.zmp[-1]).max() < 1e-12
+    with pytest.raises(ValueError, match="final_hold"):
+        walking_pattern(LEFT, RIGHT, steps, PARAMS, 0.002, final_double_support=1.5, final_hold=1.5)

@@ -212,7 +212,7 @@ class PushRecoveryController:
         steps = plan_footsteps(centres["left"], centres["right"], self._walk_request, params, first=trailing)
         pattern = walking_pattern(centres["left"], centres["right"], steps, params, self.control_period,
                                   g.initial_double_support, g.final_double_support, g.initial_hold,
-                                  start_com=est.com[:2])
+                                  start_com=est.com[:2], final_hold=g.final_hold)
         self.gait = GaitPlayer(pattern, est.t, offsets, g.swing_height)
         self._landed = None
         self._extension_since, self._extension_recorded = None, False

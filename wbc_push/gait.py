@@ -144,10 +144,19 @@ def plan_footsteps(left: np.ndarray, right: np.ndarray, n_steps: int, params: Ga
 def walking_pattern(left: np.ndarray, right: np.ndarray, footsteps: list[Footstep], params: GaitParameters,
                     period: float, initial_double_support: float = 0.6,
                     final_double_support: float = 1.0, initial_hold: float = 0.8,
-                    start_com: np.ndarray | None = None, gravity: float = GRAVITY) -> WalkingPattern:
+                    start_com: np.ndarray | None = None, gravity: float = GRAVITY,
+                    final_hold: float = 0.0) -> WalkingPattern:
     """The COG/ZMP pattern and phases (time from 0) for walking through `footsteps` from the feet's sole
     centres `left`, `right`, starting and ending at rest; it starts with the COG at `start_com` (the measured
-    one; default between the feet), so that it takes over without a jump."""
+    one; default between the feet), so that it takes over without a jump.
+
+    The last `final_hold` of the final double support holds the ZMP at the stance centre ξ. The DCM ends on
+    ξ, and over the hold the COG closes on it as c − ξ ∝ e^{−ωt}: without a hold the pattern ends with the
+    COG still moving (the G1's slow walk: 10 mm short of ξ at −0.04 m/s), and the COG task kept that last
+    target, velocity and acceleration for good."""
+    if not 0.0 <= final_hold < final_double_support:
+        raise ValueError(f"final_hold ({final_hold} s) must be in [0, final_double_support = "
+                         f"{final_double_support} s)")
     omega = math.sqrt(gravity / params.cog_height)
     feet = {"left": np.asarray(left, float)[:2].copy(), "right": np.asarray(right, float)[:2].copy()}
     phases: list[Phase] = []
@@ -174,8 +183,10 @@ def walking_pattern(left: np.ndarray, right: np.ndarray, footsteps: list[Footste
         last = i == len(footsteps) - 1
         ds = final_double_support if last else params.double_support
         phases.append(Phase(t, ds, ("left", "right")))
-        t += ds
         target = 0.5 * (feet["left"] + feet["right"]) if last else feet[step.side].copy()
+        if last and final_hold > 0.0:
+            zmp_knots.append((t + ds - final_hold, target))
+        t += ds
         zmp_knots.append((t, target))
     end = t
     times = np.arange(0.0, end + 1e-9, period)

@@ -129,6 +129,7 @@ class GaitConfig:
     initial_double_support: float
     final_double_support: float
     initial_hold: float
+    final_hold: float             # the last part of the final double support, the ZMP held at the stance centre
     landing_tolerance: float      # a walking foot that lands farther than this from its plan moves the rest of the walk
 
 
@@ -340,6 +341,7 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         initial_double_support=gs.number("initial_double_support_s", low=0.1, high=20.0),
         final_double_support=gs.number("final_double_support_s", low=0.1, high=20.0),
         initial_hold=gs.number("initial_hold_s", low=0.0, high=20.0),
+        final_hold=gs.number("final_hold_s", low=0.0, high=20.0),
         landing_tolerance=gs.number("landing_tolerance_m", low=0.0, high=1.0),
     )
     st = root.section("stepping")
@@ -370,6 +372,9 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         recentre_time=st.number("recentre_time_constant_s", low=0.01, high=10.0),
         resume_max_width=st.number("resume_max_width_m", low=0.0, high=5.0),
     )
+    if not gait.final_hold < gait.final_double_support:
+        raise ConfigError(path, "gait.final_hold_s",
+                          f"a number below final_double_support_s ({gait.final_double_support})", gait.final_hold)
     if not stepping.min_width < stepping.max_width:
         raise ConfigError(path, "stepping.max_width_m", f"a number above min_width_m ({stepping.min_width})",
                           stepping.max_width)
