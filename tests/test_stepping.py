@@ -286,3 +286,21 @@ def test_a_walk_resumed_after_a_long_capture_step_does_not_lunge(g1, tasks):
     result = run.finish()
     assert result.recovered and not result.fell
     assert [s.reason for s in run.controller.capture_steps] == ["front push while walking"]
+
+
+def test_a_slow_walk_steps_when_the_capture_point_leaves_the_stance_foot_after_the_push_ended():
+    # The paper's slow walk (4 s single support), pushed forward at twice the paper's size: CMP − ZMP falls back
+    # under the release threshold as the 0.15 s push ends, and the capture point crossed the toe only after
+    # that. Requiring the push state then left the walk's extension as the only answer: no capture step
+    # until the robot was past saving, and it fell.
+    from wbc_push.analysis.reproduce import Scenario, load_reproduce_settings, trial_spec
+    from wbc_push.sim.trial import TrialRun
+    from wbc_push.taskfile import load_tasks
+
+    paper = load_tasks("paper")
+    settings = load_reproduce_settings(paper)
+    run = TrialRun(trial_spec(Scenario("back", 2.0, "full"), settings, "g1", "paper", paper), metrics=False)
+    run.run_until(run.push_end + 0.6)
+    steps = run.controller.capture_steps
+    assert steps and run.push_end < steps[0].start_time <= run.push_end + paper.stepping.walking_push_memory
+    assert not run.fell

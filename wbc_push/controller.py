@@ -149,6 +149,8 @@ class PushRecoveryController:
         self._walk_steps_total = 0
         self._rest_since: float | None = None
         self._outside_since: float | None = None
+        self._last_push: PushState | None = None   # the last tick's push state that read pushed, and its time
+        self._last_push_t = -math.inf
         self._release_output: RegulatorOutput | None = None
         self._support_key: tuple | None = None
         self._support_hull: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 2)), np.zeros(0))
@@ -470,20 +472,25 @@ class PushRecoveryController:
         sc = self.step_controller
         soles = {f: est.terms.contacts[s].translation.copy() for f, s in zip(
             (f.name for f in self.robot.feet), self.qp.contact_frames, strict=True)}
+        if push.pushed:
+            self._last_push, self._last_push_t = push, est.t
         if self.capture is None and sc is not None:
             xi = sc.capture_point(est.com, est.com_velocity)
             # While walking, a detected push gets a capture step only once the capture point has left the
             # planned support for the trigger time: a push the stance foot can take (a slow gait's single
-            # support) is left to the ankle and the pattern.
+            # support) is left to the ankle and the pattern. That may happen up to `walking_push_memory_s`
+            # after the push state clears: CMP − ZMP falls back as soon as the push ends, and in a slow
+            # gait the capture point crosses the toe only after that.
+            recently_pushed = est.t - self._last_push_t <= self.tasks.stepping.walking_push_memory + 1e-9
             if self.gait is not None and self._outside_for(
-                    est, push.pushed and sc.needs_step(xi, self._support_halfplanes(est))):
+                    est, recently_pushed and sc.needs_step(xi, self._support_halfplanes(est))):
                 ref = self.gait.reference(est.t)
                 phase = self.gait.pattern.phase_at(est.t - self.gait.t0)
                 left = phase.start + phase.duration - (est.t - self.gait.t0)
                 st = self.tasks.stepping
                 duration = min(max(left, st.min_swing_time), st.step_time) if phase.swing is not None else None
                 step = sc.plan(est.t, est.com, est.com_velocity, soles, swing=ref.swing,
-                               reason=f"{push.push_class.value} push while walking",
+                               reason=f"{self._last_push.push_class.value} push while walking",
                                planned_centre=phase.swing_to if phase.swing is not None else None,
                                duration=duration)
                 # A push the planned footstep already catches does not interrupt the walk: the capture step

@@ -151,6 +151,7 @@ class SteppingConfig:
     cooldown: float               # no new standing capture step this soon after a landing
     swing_choice_margin: float    # standing capture steps swing the foot that captures better by more than this
     replan_tolerance: float       # walking: a push is left to the pattern if it moves the capture step this little
+    walking_push_memory: float    # walking: a capture step may start this long after the push state cleared
     min_swing_time: float         # walking: a capture step replacing a swing under way takes at least this
     extension_window: float       # walking: a push the stance foot takes moves the next footstep by the capture
                                   # point's deviation from the plan, measured for this long after detection
@@ -362,6 +363,7 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         cooldown=st.number("cooldown_s", low=0.0, high=5.0),
         swing_choice_margin=st.number("swing_choice_margin_m", low=0.0, high=10.0),
         replan_tolerance=st.number("replan_tolerance_m", low=0.0, high=1.0),
+        walking_push_memory=st.number("walking_push_memory_s", low=0.0, high=5.0),
         min_swing_time=st.number("min_swing_time_s", low=0.05, high=5.0),
         extension_window=st.number("extension_window_s", low=0.0, high=5.0),
         adjust_after=st.number("adjust_after_s", low=0.0, high=5.0),
