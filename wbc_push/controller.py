@@ -459,6 +459,12 @@ class PushRecoveryController:
         self._support_hull = polygon_halfplanes(hull, self.tasks.stepping.support_margin)
         return self._support_hull
 
+    def _beyond_toe_or_heel(self, xi: np.ndarray, support: tuple[np.ndarray, np.ndarray]) -> bool:
+        """ξ outside a support edge that faces along the heading (within 45°), not a side edge."""
+        normals, offsets = support
+        outside = normals @ xi[:2] > offsets
+        return bool(np.any(outside & (np.abs(normals @ self._heading[:2, 0]) > math.sqrt(0.5))))
+
     def _outside_for(self, est: EstimatedState, outside: bool) -> bool:
         if not outside:
             self._outside_since = None
@@ -478,12 +484,19 @@ class PushRecoveryController:
             xi = sc.capture_point(est.com, est.com_velocity)
             # While walking, a detected push gets a capture step only once the capture point has left the
             # planned support for the trigger time: a push the stance foot can take (a slow gait's single
-            # support) is left to the ankle and the pattern. That may happen up to `walking_push_memory_s`
-            # after the push state clears: CMP − ZMP falls back as soon as the push ends, and in a slow
-            # gait the capture point crosses the toe only after that.
-            recently_pushed = est.t - self._last_push_t <= self.tasks.stepping.walking_push_memory + 1e-9
-            if self.gait is not None and self._outside_for(
-                    est, recently_pushed and sc.needs_step(xi, self._support_halfplanes(est))):
+            # support) is left to the ankle and the pattern. Through the toe or the heel, where the pattern's
+            # own capture point is not, that may happen up to `walking_push_memory_s` after the push state
+            # cleared: CMP − ZMP falls back as soon as the push ends, and in a slow gait the capture point
+            # crosses the toe only after that. (A fast gait's capture point runs ahead of the toe by itself,
+            # and the walk's sway takes it over the side edges; the step adjustment answers small pushes there.)
+            if self.gait is not None:
+                support = self._support_halfplanes(est)
+                recently_pushed = push.pushed
+                if not recently_pushed and est.t - self._last_push_t <= self.tasks.stepping.walking_push_memory + 1e-9:
+                    plan = self.gait.reference(est.t, shifted=False)
+                    recently_pushed = self._beyond_toe_or_heel(xi, support) and not self._beyond_toe_or_heel(
+                        plan.com + plan.com_velocity / self.omega, support)
+            if self.gait is not None and self._outside_for(est, recently_pushed and sc.needs_step(xi, support)):
                 ref = self.gait.reference(est.t)
                 phase = self.gait.pattern.phase_at(est.t - self.gait.t0)
                 left = phase.start + phase.duration - (est.t - self.gait.t0)
