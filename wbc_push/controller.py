@@ -149,7 +149,7 @@ class PushRecoveryController:
         self._walk_steps_total = 0
         self._rest_since: float | None = None
         self._outside_since: float | None = None
-        self._last_push: PushState | None = None   # the last tick's push state that read pushed, and its time
+        self._last_push: PushState | None = None   # the last push state that read pushed, and its time
         self._last_push_t = -math.inf
         self._release_output: RegulatorOutput | None = None
         self._support_key: tuple | None = None
@@ -459,6 +459,22 @@ class PushRecoveryController:
         self._support_hull = polygon_halfplanes(hull, self.tasks.stepping.support_margin)
         return self._support_hull
 
+    def _pushed_out_while_walking(self, est: EstimatedState, push: PushState, xi: np.ndarray,
+                                  sc: StepController) -> bool:
+        """The capture point is outside the planned support while a push is detected; or outside through the
+        toe or the heel, where the pattern's own capture point is not, up to `walking_push_memory_s` after
+        the push state cleared. CMP − ZMP falls back as soon as the push ends, and in a slow gait the capture
+        point crosses the toe only after that. (A fast gait's capture point runs ahead of the toe by itself,
+        and the walk's sway takes it over the side edges; the step adjustment answers small pushes there.)"""
+        if push.pushed:
+            return sc.needs_step(xi, self._support_halfplanes(est))
+        if est.t - self._last_push_t > self.tasks.stepping.walking_push_memory + 1e-9:
+            return False
+        support = self._support_halfplanes(est)
+        plan = self.gait.reference(est.t, shifted=False)
+        return self._beyond_toe_or_heel(xi, support) and not self._beyond_toe_or_heel(
+            plan.com + plan.com_velocity / self.omega, support)
+
     def _beyond_toe_or_heel(self, xi: np.ndarray, support: tuple[np.ndarray, np.ndarray]) -> bool:
         """ξ outside a support edge that faces along the heading (within 45°), not a side edge."""
         normals, offsets = support
@@ -484,19 +500,8 @@ class PushRecoveryController:
             xi = sc.capture_point(est.com, est.com_velocity)
             # While walking, a detected push gets a capture step only once the capture point has left the
             # planned support for the trigger time: a push the stance foot can take (a slow gait's single
-            # support) is left to the ankle and the pattern. Through the toe or the heel, where the pattern's
-            # own capture point is not, that may happen up to `walking_push_memory_s` after the push state
-            # cleared: CMP − ZMP falls back as soon as the push ends, and in a slow gait the capture point
-            # crosses the toe only after that. (A fast gait's capture point runs ahead of the toe by itself,
-            # and the walk's sway takes it over the side edges; the step adjustment answers small pushes there.)
-            if self.gait is not None:
-                support = self._support_halfplanes(est)
-                recently_pushed = push.pushed
-                if not recently_pushed and est.t - self._last_push_t <= self.tasks.stepping.walking_push_memory + 1e-9:
-                    plan = self.gait.reference(est.t, shifted=False)
-                    recently_pushed = self._beyond_toe_or_heel(xi, support) and not self._beyond_toe_or_heel(
-                        plan.com + plan.com_velocity / self.omega, support)
-            if self.gait is not None and self._outside_for(est, recently_pushed and sc.needs_step(xi, support)):
+            # support) is left to the ankle and the pattern (see `_pushed_out_while_walking`).
+            if self.gait is not None and self._outside_for(est, self._pushed_out_while_walking(est, push, xi, sc)):
                 ref = self.gait.reference(est.t)
                 phase = self.gait.pattern.phase_at(est.t - self.gait.t0)
                 left = phase.start + phase.duration - (est.t - self.gait.t0)
