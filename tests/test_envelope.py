@@ -6,7 +6,6 @@ import csv
 import json
 import os
 import signal
-import threading
 import time
 
 import pytest
@@ -279,21 +278,24 @@ def test_a_local_dask_cluster_evaluates_every_cell_and_rows_are_written_here(tmp
     assert run_envelope(cells, again, tmp_path, resume=True, workers=2, progress=False) == rows
 
 
-def slow_cell(cell: Cell) -> dict:
-    time.sleep(1.5)
+def slow_cell_interrupting_the_command(cell: Cell) -> dict:
+    """A 1.5 s cell; the first one, 0.5 s in (both workers' cells are under way by then, whatever the pool's
+    start-up took), sends the command a Ctrl-C."""
+    if cell.direction_deg == 0.0:
+        time.sleep(0.5)
+        os.kill(os.getppid(), signal.SIGINT)
+        time.sleep(1.0)
+    else:
+        time.sleep(1.5)
     return stub_cell(cell)
 
 
 def test_an_interrupt_finishes_and_writes_the_cells_under_way_then_stops(tmp_path, capsys):
     cells = make_cells(["full"], "stand", 8, [0.0])
-    # Ctrl-C reaches the whole process group; the workers ignore it, the command finishes their cells
-    timer = threading.Timer(0.8, os.kill, (os.getpid(), signal.SIGINT))
-    timer.start()
-    try:
-        with pytest.raises(KeyboardInterrupt):
-            run_envelope(cells, slow_cell, tmp_path, workers=2)
-    finally:
-        timer.cancel()
+    # Ctrl-C reaches the whole process group; the workers ignore it, the command finishes their cells. (A
+    # timer in this process, 0.8 s after the start, once missed: all 8 cells ran and nothing was raised.)
+    with pytest.raises(KeyboardInterrupt):
+        run_envelope(cells, slow_cell_interrupting_the_command, tmp_path, workers=2)
     written = read_envelope_csv(tmp_path / "envelope.csv")
     assert sorted(r["direction_deg"] for r in written) == [0.0, 45.0]     # the two under way, nothing more
     assert "finishing the 2 cell(s) under way" in capsys.readouterr().err
