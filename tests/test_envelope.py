@@ -6,6 +6,7 @@ import csv
 import json
 import os
 import signal
+import sys
 import time
 
 import pytest
@@ -292,10 +293,16 @@ def slow_cell_interrupting_the_command(cell: Cell) -> dict:
 
 def test_an_interrupt_finishes_and_writes_the_cells_under_way_then_stops(tmp_path, capsys):
     cells = make_cells(["full"], "stand", 8, [0.0])
-    # Ctrl-C reaches the whole process group; the workers ignore it, the command finishes their cells. (A
-    # timer in this process, 0.8 s after the start, once missed: all 8 cells ran and nothing was raised.)
-    with pytest.raises(KeyboardInterrupt):
-        run_envelope(cells, slow_cell_interrupting_the_command, tmp_path, workers=2)
+    # Ctrl-C reaches the whole process group; the workers ignore it, the command finishes their cells.
+    # Python's own handler turns it into KeyboardInterrupt, whatever an earlier test left installed (twice,
+    # on a clean clone's first full run, the interrupt was lost: all 8 cells ran and nothing was raised).
+    saved = signal.signal(signal.SIGINT, signal.default_int_handler)
+    print(f"SIGINT handler before the test: {saved!r}", file=sys.stderr)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_envelope(cells, slow_cell_interrupting_the_command, tmp_path, workers=2)
+    finally:
+        signal.signal(signal.SIGINT, saved)
     written = read_envelope_csv(tmp_path / "envelope.csv")
     assert sorted(r["direction_deg"] for r in written) == [0.0, 45.0]     # the two under way, nothing more
     assert "finishing the 2 cell(s) under way" in capsys.readouterr().err
