@@ -473,7 +473,7 @@ class PushRecoveryController:
         support = self._support_halfplanes(est)
         plan = self.gait.reference(est.t, shifted=False)
         return self._beyond_toe_or_heel(xi, support) and not self._beyond_toe_or_heel(
-            plan.com + plan.com_velocity / self.omega, support)
+            sc.capture_point(plan.com, plan.com_velocity), support)
 
     def _beyond_toe_or_heel(self, xi: np.ndarray, support: tuple[np.ndarray, np.ndarray]) -> bool:
         """ξ outside a support edge that faces along the heading (within 45°), not a side edge."""
@@ -666,7 +666,7 @@ class PushRecoveryController:
         plan = self.gait.reference(est.t)
         lateral = self._heading[:2, 1]
         xi = sc.capture_point(est.com, est.com_velocity)
-        deviation = float(lateral @ (xi - (plan.com + plan.com_velocity / self.omega)))
+        deviation = float(lateral @ (xi - sc.capture_point(plan.com, plan.com_velocity)))
         if abs(deviation) < st.adjust_tolerance:
             return
         side = lateral_sign(phase.swing)
@@ -692,7 +692,7 @@ class PushRecoveryController:
         plan = self.gait.reference(est.t, shifted=False)
         xi = sc.capture_point(est.com, est.com_velocity)
         forward = self._heading[:2, 0]
-        along = float(forward @ (xi[:2] - (plan.com + plan.com_velocity / self.omega)))
+        along = float(forward @ (xi[:2] - sc.capture_point(plan.com, plan.com_velocity)))
         limit = max(self.robot.max_step_length - self.tasks.gait.step_length, 0.0)
         self.gait.shift_rest(est.t, forward * float(np.clip(along, -limit, limit)),
                              st.extension_window + st.min_swing_time)
