@@ -22,7 +22,7 @@ solver (ours has one, 3 rows), no minimum normal force or torsion bound in its p
 regularises torques (``torque_cost``) where we regularise accelerations and wrenches.
 
 3. ``walking_single_support``: the same `step()` while the robot walks (task file gait), split into its
-   stages (`wbc_push.controller.STAGES`: estimator, gait, push monitor, regulator, stepping, QP build, QP
+   stages (`wbc_push.controller.STAGES`: model terms, estimator, push sensing, regulator, locomotion, QP build, QP
    solve, QP finish), medians over the single-support ticks.
 
     .venv/bin/python benchmarks/tick.py --robot g1 [--ticks N] [--walk-steps N] [--json]
@@ -47,6 +47,7 @@ import placo
 
 from wbc_push.controller import STAGES, PushRecoveryController
 from wbc_push.estimation import yaw_rotation
+from wbc_push.locomotion import Mode
 from wbc_push.robot import RobotSpec, load_robot, standing_configuration
 from wbc_push.sim.simulation import Simulation
 from wbc_push.taskfile import TaskConfig, load_tasks
@@ -143,13 +144,13 @@ def measure_walking_stages(robot: RobotSpec, tasks: TaskConfig, ticks: int, step
             requested = True
         dt = timed_tick(sim, ctrl)
         info = ctrl.last_info
-        if ctrl.gait is None or len(ctrl.planned_stance) != 1 or info is None or info.stage_times is None:
+        if info is None or info.locomotion.mode is not Mode.WALK or len(info.references.stance) != 1:
             continue
         timing.total.append(dt)
         for name in STAGES:
             timing.add_part(name, info.stage_times.get(name, 0.0))
     timing.failures = ctrl.stats.qp_failures
-    timing.extra = {"fallen": bool(sim.fallen(tasks.trial)), "steps_taken": ctrl.steps_taken}
+    timing.extra = {"fallen": bool(sim.fallen(tasks.trial)), "steps_taken": ctrl.locomotion.steps_taken}
     return timing
 
 

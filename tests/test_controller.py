@@ -7,9 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from wbc_push.controller import JointPDController, PushRecoveryController
+from wbc_push.controller import PushRecoveryController
+from wbc_push.locomotion import stance_cog_height, support_points
 from wbc_push.sim.simulation import Simulation
 from wbc_push.sim.trial import PushRequest, TrialSpec, run_trial
+from wbc_push.variants import JointPDController
 
 
 def _assert_within_limits(g1, cmd):
@@ -37,7 +39,7 @@ def test_estimator_tracks_truth_while_standing(g1, tasks):
         _assert_within_limits(g1, cmd)
         sim.apply(cmd)
         sim.step()
-        errors.append(np.linalg.norm(ctrl.last_info.com - sim.true_com()))
+        errors.append(np.linalg.norm(ctrl.last_info.estimate.com - sim.true_com()))
     assert max(errors) < 0.01
 
 
@@ -79,10 +81,19 @@ def test_failed_qp_gives_safe_command_within_limits(g1, tasks):
     assert np.all(cmd.dq == 0.0)
 
 
-def test_pd_baseline_holds_nominal_posture(g1):
-    cmd = JointPDController(g1).step(None)
-    assert cmd.q == pytest.approx(g1.q_standing)
-    assert np.all(cmd.tau == 0.0)
+def test_pd_baseline_commands_the_nominal_posture_whatever_it_reads(g1, tasks):
+    sim = Simulation(g1, tasks.sim, seed=1, noise=True)
+    baseline = JointPDController(g1)
+    first = baseline.step(sim.read_state())
+    for _ in range(50):
+        sim.apply(first)
+        sim.step()
+    later = baseline.step(sim.read_state())
+    assert not np.allclose(sim.read_state().q, g1.q_standing, atol=1e-4)   # it reads a moving robot ...
+    for cmd in (first, later):                                             # ... and holds the posture
+        assert np.array_equal(cmd.q, np.clip(g1.q_standing, g1.q_min, g1.q_max))
+        assert np.all(cmd.tau == 0.0) and np.all(cmd.dq == 0.0) and not cmd.safe_fallback
+    assert baseline.stats.ticks == 2
 
 
 @pytest.mark.parametrize("direction", [0.0, 180.0])
@@ -110,15 +121,12 @@ def test_stands_30_seconds_without_drift(g1, tasks):
     assert result.max_pelvis_drift_m < 0.01
 
 
-def test_a_long_stance_lowers_the_cog_so_the_legs_keep_their_standing_length(g1, tasks):
-    ctrl = PushRecoveryController(g1, tasks)
-    ctrl._heading = np.eye(3)
-    ctrl._standing_height = 0.666
+def test_a_long_stance_lowers_the_cog_so_the_legs_keep_their_standing_length(g1):
     length = min(f.leg_length for f in g1.feet)
-    assert ctrl._stance_height(np.zeros(2), np.array([0.0, 0.237])) == pytest.approx(0.666)   # side by side
-    drop = length - np.sqrt(length**2 - 0.2**2)
-    assert ctrl._stance_height(np.zeros(2), np.array([0.4, -0.2])) == pytest.approx(0.666 - drop)
-    assert 0.02 < drop < 0.05
+    assert stance_cog_height(0.666, length, 0.0) == 0.666   # side by side
+    low = stance_cog_height(0.666, length, -0.4)            # 0.4 m apart: each leg spans 0.2 m of it
+    hip_to_ankle = np.hypot(0.2, length - (0.666 - low))
+    assert hip_to_ankle == pytest.approx(length) and 0.02 < 0.666 - low < 0.05
 
 
 def test_an_exception_inside_a_tick_gives_the_safe_command_and_is_counted(g1, tasks, monkeypatch):
@@ -128,10 +136,10 @@ def test_an_exception_inside_a_tick_gives_the_safe_command_and_is_counted(g1, ta
         sim.apply(ctrl.step(sim.read_state()))
         sim.step()
 
-    def broken(est):
+    def broken(est, push):
         raise RuntimeError("a bug")
 
-    monkeypatch.setattr(ctrl, "_follow_gait", broken)
+    monkeypatch.setattr(ctrl.locomotion, "update", broken)
     state = sim.read_state()
     command = ctrl.step(state)
     assert command.safe_fallback and ctrl.stats.internal_errors == 1
@@ -152,8 +160,7 @@ def test_support_of_a_planned_stance_foot_not_yet_felt_comes_from_the_kinematics
         sim.step()
     est = ctrl.last_info.estimate
     felt_left_only = dataclasses.replace(est, sole_positions={"left": est.sole_positions["left"]})
-    ctrl.planned_stance = ("right",)
-    normals, offsets = ctrl._support_halfplanes(felt_left_only)
+    points = support_points(g1, ("right",), felt_left_only)
     right = est.terms.contacts["right_sole"].translation[:2]
-    assert normals.shape == (4, 2) and np.all(normals @ right <= offsets + 0.02)   # around the right sole
-    assert np.any(normals @ est.sole_positions["left"][:2] > offsets)              # not the left one
+    foot = next(f for f in g1.feet if f.name == "right")
+    np.testing.assert_allclose(points, right + foot.sole_polygon, atol=1e-9)   # the right sole, heading 0

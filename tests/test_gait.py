@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -197,30 +196,6 @@ def test_the_g1_walks_two_steps(g1, tasks):
     assert m["steps_taken"] == 3  # two steps and the closing one
     assert m["distance_m"] == pytest.approx(0.30, abs=0.03)
     assert m["com_tracking_rms_m"] < 0.02
-
-
-def test_gait_database_interpolates_and_caches(tmp_path):
-    from wbc_push.gait import GaitDatabase
-
-    lengths = np.array([0.1, 0.2, 0.3])
-    db = GaitDatabase(PARAMS, lengths, 0.002, "g1", cache_dir=tmp_path)
-    assert not db.built_from_cache and db.cache_file.is_file()
-    mid = db.lookup(0.15)
-    lo, hi = db.lookup(0.1), db.lookup(0.2)
-    n = len(mid.times)
-    assert mid.com == pytest.approx(0.5 * (lo.com[:n] + hi.com[:n]))
-    # the swing foot of a longer step travels further
-    assert (hi.swing[-1, 0] - hi.swing[0, 0]) > (lo.swing[-1, 0] - lo.swing[0, 0])
-    with pytest.raises(ValueError):
-        db.lookup(0.5)
-    again = GaitDatabase(PARAMS, lengths, 0.002, "g1", cache_dir=tmp_path)
-    assert again.built_from_cache
-    assert again.lookup(0.15).com == pytest.approx(mid.com)
-    # any parameter change is a new key: the old cache is not read
-    changed = GaitDatabase(dataclasses.replace(PARAMS, swing_height=0.06), lengths, 0.002, "g1", cache_dir=tmp_path)
-    assert not changed.built_from_cache and changed.key != db.key
-    other_robot = GaitDatabase(PARAMS, lengths, 0.002, "talos", cache_dir=tmp_path)
-    assert not other_robot.built_from_cache
 
 
 def test_the_same_reference_is_computed_once_until_the_walk_changes():

@@ -14,7 +14,6 @@ from wbc_push.stepping import (
     delay_aware_target,
     limit_step,
     orbital_energy,
-    plan_capture_steps,
 )
 
 G = 9.81
@@ -126,20 +125,6 @@ def test_the_swing_foot_is_the_one_whose_step_captures():
     assert choosing.choose_swing(np.array([0.0, 0.2]), symmetric, 0.35) == "left"
 
 
-def test_several_steps_when_one_is_not_enough():
-    z0 = 0.66
-    omega = math.sqrt(G / z0)
-    limits = StepLimits(max_length=0.25, min_width=0.15, max_width=0.35)
-    small = plan_capture_steps(np.array([0.0, 0.0]), np.array([0.2, 0.0]), np.array([0.0, -0.1]),
-                               np.array([0.0, -0.1]), +1.0, omega, 0.2, 0.4, limits)
-    large = plan_capture_steps(np.array([0.0, 0.0]), np.array([1.2, 0.0]), np.array([0.0, -0.1]),
-                               np.array([0.0, -0.1]), +1.0, omega, 0.2, 0.4, limits)
-    assert len(small) == 1 and len(large) > 1
-    for a, b in zip([np.array([0.0, -0.1]), *large[:-1]], large, strict=True):
-        assert abs(b[0] - a[0]) <= limits.max_length + 1e-9
-        assert limits.min_width - 1e-9 <= abs(b[1] - a[1]) <= limits.max_width + 1e-9
-
-
 def test_a_capture_step_saves_a_push_that_ankle_and_hip_cannot(g1, tasks):
     from wbc_push.sim.trial import PushRequest, TrialSpec, run_trial
 
@@ -170,7 +155,7 @@ def test_a_small_swing_side_push_late_in_a_walking_step_leaves_the_walk_to_the_p
                    g1, tasks, metrics=False)
     result = run.finish()
     assert result.recovered and not result.fell
-    assert run.controller.capture_steps == []
+    assert run.controller.locomotion.capture_steps == []
 
 
 def test_a_stance_side_walking_push_moves_the_next_landing_toward_it(g1, tasks):
@@ -183,7 +168,7 @@ def test_a_stance_side_walking_push_moves_the_next_landing_toward_it(g1, tasks):
     spec = TrialSpec(gait="walk", steps=4, phase=0.0, push=PushRequest("pelvis", 90.0, 0.1, 0.1), seed=0, noise=True)
     run = TrialRun(spec, g1, tasks, metrics=False)
     run.run_until_push()
-    gait = run.controller.gait
+    gait = run.controller.locomotion.gait
     result = run.finish()
     assert result.recovered and not result.fell
     g, st = tasks.gait, tasks.stepping
@@ -207,7 +192,7 @@ def test_the_far_foot_follows_a_long_standing_capture_step(g1, tasks):
                    metrics=False)
     result = run.finish()
     assert result.recovered and not result.fell
-    steps = run.controller.capture_steps
+    steps = run.controller.locomotion.capture_steps
     assert steps[0].reason == "capture point outside the support" and len(steps) >= 2
     assert steps[1].reason == "far foot of a long or wide stance" and steps[1].swing == steps[0].stance
     soles = run.sim.foot_positions()
@@ -226,7 +211,7 @@ def test_a_walk_whose_foot_lands_beside_its_plan_moves_the_rest_of_the_walk(g1, 
                      noise=True)
     run = TrialRun(spec, g1, tasks, metrics=False)
     run.run_until_push()
-    gait = run.controller.gait
+    gait = run.controller.locomotion.gait
     result = run.finish()
     assert result.recovered and not result.fell
     corrections = [a for a in gait.adjustments if a.t0 == a.t1]
@@ -246,14 +231,15 @@ def test_a_walk_resumes_from_a_wide_stance_only_once_the_far_foot_has_stepped_in
     widths = []   # the feet's lateral distance when the walk resumes
 
     def on_tick(sim) -> None:
-        if not widths and len(run.controller.capture_steps) == 2 and run.controller.gait is not None:
+        locomotion = run.controller.locomotion
+        if not widths and len(locomotion.capture_steps) == 2 and locomotion.gait is not None:
             feet = sim.foot_positions()
             widths.append(abs(feet[0, 1] - feet[1, 1]))
 
     run = TrialRun(spec, g1, tasks, metrics=False, on_tick=on_tick)
     result = run.finish()
     assert result.recovered and not result.fell
-    steps = run.controller.capture_steps
+    steps = run.controller.locomotion.capture_steps
     assert len(steps) == 2 and steps[0].reason == "side push while walking"
     assert steps[1].reason == "far foot of a long or wide stance" and steps[1].swing == steps[0].stance
     assert widths and widths[0] <= tasks.stepping.resume_max_width
@@ -269,7 +255,7 @@ def test_after_its_last_capture_step_the_robot_stands_over_the_middle_of_its_fee
                    metrics=False)
     result = run.finish()
     assert result.recovered and not result.fell
-    assert len(run.controller.capture_steps) >= 2
+    assert len(run.controller.locomotion.capture_steps) >= 2
     feet = run.sim.foot_positions()[:, :2]
     assert abs(run.sim.true_com()[1] - feet[:, 1].mean()) < 0.02   # sideways (the push and steps run along x)
 
@@ -285,7 +271,7 @@ def test_a_walk_resumed_after_a_long_capture_step_does_not_lunge(g1, tasks):
     run = TrialRun(spec, g1, tasks, metrics=False)
     result = run.finish()
     assert result.recovered and not result.fell
-    assert [s.reason for s in run.controller.capture_steps] == ["front push while walking"]
+    assert [s.reason for s in run.controller.locomotion.capture_steps] == ["front push while walking"]
 
 
 def test_a_slow_walk_steps_when_the_capture_point_leaves_the_stance_foot_after_the_push_ended():
@@ -301,6 +287,6 @@ def test_a_slow_walk_steps_when_the_capture_point_leaves_the_stance_foot_after_t
     settings = load_reproduce_settings(paper)
     run = TrialRun(trial_spec(Scenario("back", 2.0, "full"), settings, "g1", "paper", paper), metrics=False)
     run.run_until(run.push_end + 0.6)
-    steps = run.controller.capture_steps
+    steps = run.controller.locomotion.capture_steps
     assert steps and run.push_end < steps[0].start_time <= run.push_end + paper.stepping.walking_push_memory
     assert not run.fell

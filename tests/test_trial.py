@@ -8,6 +8,7 @@ import os
 import pytest
 
 from wbc_push.sim.trial import PushRequest, TrialRun, TrialSpec, run_trial
+from wbc_push.variants import can_switch, switch_variant
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +53,7 @@ def test_a_full_run_forked_as_no_regulator_is_the_no_regulator_trial(g1, short_w
     push = PushRequest("pelvis", 0.0, 0.2, 0.1)
     run = TrialRun(TrialSpec(push=PushRequest("pelvis", 0.0, 0.0, 0.1)), g1, short_window, metrics=True)
     run.run_until_push()
-    assert run.controller.can_become("no-regulator") and not run.controller.can_become("no-stepping")
+    assert can_switch(run.controller, "no-regulator") and not can_switch(run.controller, "no-stepping")
     forked = run.finish_forked(push, "no-regulator")
     fresh = run_trial(TrialSpec(variant="no-regulator", push=push), g1, short_window, metrics=True)
     full = run.finish_forked(push)
@@ -66,9 +67,9 @@ def test_a_full_run_forked_as_no_regulator_is_the_no_regulator_trial(g1, short_w
         run.finish_forked(push, "no-stepping")
     pushed = TrialRun(TrialSpec(push=push), g1, short_window, metrics=False)
     pushed.finish()              # the regulator has acted: the two variants part from here
-    assert pushed.controller.regulated_ticks > 0 and not pushed.controller.can_become("no-regulator")
+    assert pushed.controller.regulator.regulated_ticks > 0 and not can_switch(pushed.controller, "no-regulator")
     with pytest.raises(ValueError, match="cannot become 'no-regulator'"):
-        pushed.controller.become("no-regulator")
+        switch_variant(pushed.controller, "no-regulator")
 
 
 def test_a_push_trial_told_to_end_before_its_window_is_judged_at_its_end(g1, short_window):
@@ -85,7 +86,7 @@ def test_a_walking_trial_past_its_capture_step_budget_is_decided_at_once(g1, sho
                    metrics=False, stop_when_decided=True)
     run.run_until_push()
     run.tick()                                   # the push begins: the capture steps so far are counted
-    steps = run.controller.capture_steps
+    steps = run.controller.locomotion.capture_steps
     steps.extend([None] * TrialRun.MAX_RECOVERY_STEPS)
     run.tick()
     assert run.verdict is None and not run.done  # at the budget: still open

@@ -9,6 +9,7 @@ import pinocchio as pin
 import pytest
 
 from wbc_push.capturability import polygon_halfplanes
+from wbc_push.references import ComReference, MomentumReference, WholeBodyReferences
 from wbc_push.robot import standing_configuration
 from wbc_push.wbc.qp import WholeBodyQP, contact_wrench_inequalities
 from wbc_push.wbc.terms import compute_model_terms
@@ -26,16 +27,21 @@ def _terms(g1, qp, rng=None, joint_noise=0.0, velocity_noise=0.0):
     return compute_model_terms(g1.model, g1.model.createData(), q, v, qp.contact_frames, qp.orientation_frames)
 
 
+def _references(terms, com=None, stance=STANCE):
+    """Stand on `stance` with the COG at `com` (default: where it is), upright, no swing foot."""
+    target = ComReference.at_rest(terms.com if com is None else com)
+    return WholeBodyReferences(target, (terms.com, terms.com_velocity), stance, None, np.eye(3), np.eye(3),
+                               MomentumReference.off(), None, target.position[:2])
+
+
 def _standing_qp(g1, config):
-    qp = WholeBodyQP(g1, config)
-    terms = _terms(g1, qp)
-    qp.com.set_target(terms.com)
-    return qp
+    return WholeBodyQP(g1, config)
 
 
 def test_standing_solution_carries_the_weight(g1, tasks):
     qp = _standing_qp(g1, tasks.wbc)
-    sol = qp.solve(_terms(g1, qp), STANCE)
+    terms = _terms(g1, qp)
+    sol = qp.solve(terms, _references(terms))
     assert sol.ok, sol.status
     total_fz = sum(w[2] for w in sol.wrenches.values())
     assert total_fz == pytest.approx(g1.total_mass * 9.81, rel=0.02)
@@ -58,11 +64,12 @@ def test_torque_limits_hold_when_the_com_task_demands_more(g1, tasks):
     """Ask the COG to jump 1 m sideways at once: the QP must stay inside the torque and contact limits."""
     qp = _standing_qp(g1, tasks.wbc)
     terms = _terms(g1, qp)
-    qp.com.set_target(terms.com + np.array([0.0, 1.0, -0.3]))
+    references = _references(terms, terms.com + np.array([0.0, 1.0, -0.3]))
     qp.com.kp = np.full(3, 5000.0)
+    qp.set_references(references)
     unconstrained = qp.com.desired_acceleration(terms)
     assert np.linalg.norm(unconstrained) > 1000.0
-    sol = qp.solve(terms, STANCE)
+    sol = qp.solve(terms, references)
     assert sol.ok, sol.status
     limit = tasks.wbc.torque_limit_scale * g1.tau_max
     assert np.all(np.abs(sol.tau) <= limit + 1e-5)
@@ -77,8 +84,7 @@ def test_cop_in_sole_and_friction_in_pyramid_for_random_states(g1, tasks):
     solved = 0
     for _ in range(20):
         terms = _terms(g1, qp, rng, joint_noise=0.05, velocity_noise=0.5)
-        qp.com.set_target(base_terms.com + rng.normal(0.0, 0.1, 3))
-        sol = qp.solve(terms, STANCE)
+        sol = qp.solve(terms, _references(terms, base_terms.com + rng.normal(0.0, 0.1, 3)))
         if sol.ok:
             solved += 1
             _assert_contact_wrenches_feasible(g1, tasks.wbc, sol.wrenches)
@@ -99,7 +105,8 @@ def test_infeasible_problem_is_reported_not_returned(g1, tasks):
     # 1000 N under each foot of a 33 kg robot, with the legs' torque limits: no (a, f) satisfies that.
     impossible = dataclasses.replace(tasks.wbc, min_normal_force=1000.0, torque_limit_scale=0.1)
     qp = _standing_qp(g1, impossible)
-    sol = qp.solve(_terms(g1, qp), STANCE)
+    terms = _terms(g1, qp)
+    sol = qp.solve(terms, _references(terms))
     assert not sol.ok
     assert "INFEASIBLE" in sol.status
     assert sol.tau is None and sol.acceleration is None
@@ -112,7 +119,7 @@ def test_qpsolvers_backend_agrees_with_proxsuite(g1, tasks):
     a = _standing_qp(g1, tasks.wbc)
     b = _standing_qp(g1, dataclasses.replace(tasks.wbc, solver=name))
     terms = _terms(g1, a, np.random.default_rng(3), joint_noise=0.02, velocity_noise=0.2)
-    sa, sb = a.solve(terms, STANCE), b.solve(terms, STANCE)
+    sa, sb = a.solve(terms, _references(terms)), b.solve(terms, _references(terms))
     assert sa.ok and sb.ok
     # Same optimum up to solver tolerance; the wrench split between the feet is only weakly regularised,
     # so torques agree to a few hundredths of a newton-metre, accelerations closely.
@@ -175,7 +182,7 @@ def test_a_warm_start_that_fails_is_solved_again_from_scratch(g1, tasks):
     push = PushRequest("pelvis", 180.0, 0.3, 0.1)
     run = TrialRun(TrialSpec(gait="walk", steps=6, phase=push_phase(tasks, 0.5), push=push), g1, tasks, metrics=False)
     run.run_until(3.9)
-    assert run.controller.capture_steps and not run.fell
+    assert run.controller.locomotion.capture_steps and not run.fell
     assert run.controller.stats.qp_failures == 0
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-GRAVITY = 9.81
+from wbc_push.physics import GRAVITY
 
 
 def lipm_omega(cog_height: float, gravity: float = GRAVITY) -> float:

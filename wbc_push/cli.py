@@ -16,9 +16,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from wbc_push.config import ConfigError
-from wbc_push.controller import VARIANTS
 from wbc_push.envelope import EXECUTORS
 from wbc_push.sim.trial import GAITS, PushRequest, TrialResult, TrialSpec, run_trial
+from wbc_push.variants import VARIANTS
 
 
 def _print(payload: dict, as_json: bool, title: str) -> None:
@@ -124,7 +124,6 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def cmd_envelope(args: argparse.Namespace) -> int:
     from wbc_push.analysis.envelope_plots import text_table, write_figures, write_summary
-    from wbc_push.controller import make_controller
     from wbc_push.envelope import (
         TrialCellEvaluator,
         cell_key,
@@ -135,6 +134,7 @@ def cmd_envelope(args: argparse.Namespace) -> int:
     )
     from wbc_push.robot import load_robot
     from wbc_push.taskfile import load_tasks
+    from wbc_push.variants import make_controller
 
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
     for v in variants:

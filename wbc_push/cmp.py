@@ -27,6 +27,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wbc_push.estimation import EstimatedState
+from wbc_push.physics import GRAVITY
+from wbc_push.taskfile import PushMonitorConfig
+
 
 def cmp_position(com: np.ndarray, grf: np.ndarray) -> np.ndarray:
     """Eq. (5), first form: CMP (x, y) from the COG (x, y, z) and the total ground reaction force."""
@@ -59,10 +63,11 @@ class PushState:
     since_s: float | None           # time the current push was declared
 
 
-def classify(direction_deg: float) -> PushClass:
-    """Front/back as in the paper (sign of x_CMP − x_ZMP: negative = back push), side when closer to ±y."""
+def classify(direction_deg: float, side_within_deg: float = 45.0) -> PushClass:
+    """Front/back as in the paper (sign of x_CMP − x_ZMP: negative = back push), side when the direction
+    (in the heading frame, 0° = forward) is within `side_within_deg` of ±90°."""
     c = math.cos(math.radians(direction_deg))
-    if abs(c) < math.cos(math.radians(45.0)):
+    if abs(c) < math.cos(math.radians(90.0 - side_within_deg)):
         return PushClass.SIDE
     return PushClass.BACK if c > 0 else PushClass.FRONT
 
@@ -74,10 +79,12 @@ class PushMonitor:
     released once it has stayed below `release_threshold` for `min_duration` s.
     """
 
-    def __init__(self, threshold: float, release_threshold: float, min_duration: float) -> None:
+    def __init__(self, threshold: float, release_threshold: float, min_duration: float,
+                 side_within_deg: float = 45.0) -> None:
         if not 0.0 < release_threshold < threshold:
             raise ValueError(f"push monitor needs 0 < release < threshold, got {release_threshold}, {threshold}")
         self.threshold, self.release_threshold, self.min_duration = threshold, release_threshold, min_duration
+        self.side_within_deg = side_within_deg
         self.reset()
 
     def reset(self) -> None:
@@ -118,5 +125,50 @@ class PushMonitor:
         if self.pushed and separation >= self.release_threshold:
             self._direction = math.degrees(math.atan2(-delta[1], -delta[0]))
         direction = self._direction if self.pushed else None
-        push_class = classify(direction) if direction is not None else PushClass.NONE
+        push_class = classify(direction, self.side_within_deg) if direction is not None else PushClass.NONE
         return PushState(self.pushed, direction, push_class, separation, self._since)
+
+
+@dataclass(frozen=True)
+class PushSensingOutput:
+    """CMP (5), the moment about the COG (6) and the push state (8) of one tick."""
+
+    cmp: np.ndarray                 # (x, y)
+    cog_moment: np.ndarray          # T_COG per axis (x, y)
+    push: PushState
+    in_flight: bool                 # no ground reaction: no CMP, no moment
+
+
+class PushSensing:
+    """The push-sensing stage: eqs. (5), (6), (8) from the estimate.
+
+    The horizontal force on the COG is m ẍ from its measured acceleration, so that it holds what a push adds
+    to the ground reaction; the vertical one is the measured ground reaction. With a vertical force below
+    `flight_force_fraction_of_weight` of the robot's weight there is no CMP and no moment (flight). While
+    walking the monitor uses its walking thresholds (the pelvis IMU sways apart from the COG)."""
+
+    def __init__(self, total_mass: float, config: PushMonitorConfig) -> None:
+        self.mass, self.config = total_mass, config
+        self.min_vertical_force = config.flight_force_fraction * total_mass * GRAVITY
+        self.monitor = PushMonitor(config.threshold, config.release_threshold, config.min_duration,
+                                   config.side_within_deg)
+
+    def reset(self) -> None:
+        self.monitor.reset()
+
+    def update(self, est: EstimatedState, walking: bool) -> PushSensingOutput:
+        """`walking`: a walking pattern plays (the last tick's locomotion said so)."""
+        com, zmp = est.com, est.zmp
+        force = np.array([self.mass * est.com_acceleration[0], self.mass * est.com_acceleration[1], est.grf[2]])
+        in_flight = not force[2] > self.min_vertical_force
+        if in_flight:
+            cmp, moment = zmp.copy(), np.zeros(2)
+        else:
+            cmp, moment = cmp_position(com, force), cog_moment(com, zmp, force)
+        c = self.config
+        if walking:
+            self.monitor.set_thresholds(c.walking_threshold, c.walking_release_threshold)
+        else:
+            self.monitor.set_thresholds(c.threshold, c.release_threshold)
+        push = self.monitor.update(est.t, cmp, zmp) if est.settled else self.monitor.idle()
+        return PushSensingOutput(cmp, moment, push, in_flight)

@@ -269,8 +269,8 @@ class TrialCellEvaluator:
     noise: bool = False
 
     def __call__(self, cell: Cell) -> dict:
-        from wbc_push.controller import SAME_UNTIL_DIFFERENT
         from wbc_push.sim.trial import PushRequest, TrialRun, TrialSpec
+        from wbc_push.variants import SAME_UNTIL_DIFFERENT, can_switch
 
         robot, tasks = _load(self.robot, self.tasks)
         bounds: dict[str, float | None] = {}
@@ -303,7 +303,7 @@ class TrialCellEvaluator:
                 return known
             same = SAME_UNTIL_DIFFERENT.get(cell.variant)
             run = pre_push_run(same, seed) if same is not None else None
-            if run is None or not run.controller.can_become(cell.variant):
+            if run is None or not can_switch(run.controller, cell.variant):
                 run = pre_push_run(cell.variant, seed)
             result = run.finish_forked(PushRequest(self.body, cell.direction_deg, dv, self.push_duration),
                                        cell.variant)
@@ -570,7 +570,7 @@ def _with_start(cell: Cell, source: tuple | None, done: Mapping[tuple, dict],
     for this cell's variant (only a cell evaluated in this run has them; a row read back by `--resume` not)."""
     if source is None:
         return cell
-    from wbc_push.controller import SAME_UNTIL_DIFFERENT
+    from wbc_push.variants import SAME_UNTIL_DIFFERENT
 
     known = known_trials.get(source)
     if known is not None and SAME_UNTIL_DIFFERENT.get(cell.variant) != source[0]:

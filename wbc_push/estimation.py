@@ -26,12 +26,12 @@ import pinocchio as pin
 from filterpy.kalman import KalmanFilter
 from scipy.linalg import lapack
 
+from wbc_push.physics import GRAVITY, low_pass_alpha, time_constant_alpha
 from wbc_push.robot import RobotSpec
 from wbc_push.taskfile import EstimationConfig
 from wbc_push.types import RobotState
 from wbc_push.wbc.terms import ModelTerms, ModelTermsComputer
 
-GRAVITY = 9.81
 STEADY_GAIN_TOLERANCE = 1e-9   # relative change of the Kalman gain below which it is taken as converged
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -125,7 +125,7 @@ class JointTorqueWrenchObserver:
         self.singular_value_sq, self.singular_damping = singular_value * singular_value, singular_damping
         self.max_normal_force = max_normal_force
         self.rejected = 0
-        self.alpha = 1.0 - np.exp(-2.0 * np.pi * cutoff_hz * period)
+        self.alpha = low_pass_alpha(cutoff_hz, period)
         self._v_prev: np.ndarray | None = None
         self._wrenches: np.ndarray | None = None
         self._J: np.ndarray | None = None   # (6 · feet) x joints, rewritten every update
@@ -313,6 +313,7 @@ class EstimatedState:
     cog: np.ndarray
     com_acceleration: np.ndarray  # horizontal, from the pelvis IMU, low-pass filtered
     settled: bool                 # past the estimator's warm-up (filters initialised)
+    heading: np.ndarray           # the heading frame: yaw of the estimated base at the first sample (3x3)
 
     com: np.ndarray = dataclasses.field(init=False)           # Kalman COG in x, y; kinematic COG height
     com_velocity: np.ndarray = dataclasses.field(init=False)  # its rate, likewise
@@ -359,8 +360,8 @@ class StateEstimator:
                                                   config.wrench_singular_damping,
                                                   config.wrench_max_normal_fraction * weight)
         self.kalman = CogKalmanFilter(period, robot.nominal_cog_height, config.process_cov, config.sensor_cov)
-        self._acc_alpha = 1.0 - np.exp(-2.0 * np.pi * config.acceleration_cutoff_hz * period)
-        self._friction_alpha = 1.0 - math.exp(-period / config.slip_friction_time)
+        self._acc_alpha = low_pass_alpha(config.acceleration_cutoff_hz, period)
+        self._friction_alpha = time_constant_alpha(config.slip_friction_time, period)
         self._foot_inertia = []
         for foot in robot.feet:
             frame = self.model.frames[self.model.getFrameId(foot.link)]
@@ -381,6 +382,7 @@ class StateEstimator:
         self._load_share = [1.0 / len(self.feet)] * len(self.feet)
         self._friction_use = [0.0] * len(self.feet)   # |f_xy| / f_z per foot (sole frame), low-pass filtered
         self._last_slip: tuple[int, float] | None = None   # (foot index, time) of the last re-anchored slide
+        self.heading: np.ndarray | None = None
 
     def _base_rotation(self, imu_quat: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float, float]]:
         w, x, y, z = quat_multiply(imu_quat.tolist(), self._base_in_imu)
@@ -449,6 +451,8 @@ class StateEstimator:
         mark = time.perf_counter()
         terms = self.terms_computer.compute(q, v)
         self.terms_time_s = time.perf_counter() - mark   # the model terms, shared with the QP (benchmarks)
+        if self.heading is None:
+            self.heading = yaw_rotation(terms.orientations[self.robot.base_link].rotation)
 
         rotations = np.array([terms.contacts[f].rotation for f in self._sole_frames])
         positions = np.array([terms.contacts[f].translation for f in self._sole_frames])
@@ -496,4 +500,5 @@ class StateEstimator:
         self._ticks += 1
         soles = {f: self.anchors[i].copy() for i, f in enumerate(self.feet) if f in self.stance}
         return EstimatedState(state.t, q, v, self.stance, soles, terms, wrenches, grf, zmp, cog,
-                              self._acc_filtered.copy(), self._ticks * self.period >= self.config.warmup_s)
+                              self._acc_filtered.copy(), self._ticks * self.period >= self.config.warmup_s,
+                              self.heading)

@@ -13,18 +13,13 @@ ends).
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
-import json
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
+from wbc_push.physics import GRAVITY
 from wbc_push.types import other_foot
-
-GRAVITY = 9.81
 
 
 @dataclass(frozen=True)
@@ -395,106 +390,3 @@ class GaitPlayer:
             zmp = zmp + dp * d
         return GaitReference(com, com_velocity, com_acceleration, zmp, zmp_rate, stance, swing, pos, vel, acc,
                              steps_done, finished)
-
-
-@dataclass(frozen=True)
-class StepCycle:
-    """One steady walking step (single then double support) for a step length, relative to the stance
-    foot's sole centre: COG position/velocity and the swing sole's position, sampled every `period`."""
-
-    step_length: float
-    times: np.ndarray
-    com: np.ndarray            # (N, 2)
-    com_velocity: np.ndarray   # (N, 2)
-    swing: np.ndarray          # (N, 3) swing sole centre, z up
-
-
-class GaitDatabase:
-    """Paper §II.C: precomputed COG and swing-foot trajectories for a grid of step lengths, interpolated
-    between entries, cached on disk under a key of the robot and every gait parameter (a change of any
-    of them builds a new entry set; an old cache is never read for new parameters)."""
-
-    VERSION = 1
-
-    def __init__(self, params: GaitParameters, step_lengths: np.ndarray, period: float, robot_key: str,
-                 cache_dir: Path | None = None) -> None:
-        self.params, self.period, self.robot_key = params, period, robot_key
-        self.step_lengths = np.asarray(sorted(step_lengths), float)
-        if self.step_lengths.size < 2:
-            raise ValueError("a gait database needs at least two step lengths")
-        self.cache_dir = cache_dir
-        self.built_from_cache = False
-        self.cycles = self._load() if cache_dir is not None else None
-        if self.cycles is None:
-            self.cycles = [self._cycle(length) for length in self.step_lengths]
-            if cache_dir is not None:
-                self._save()
-        else:
-            self.built_from_cache = True
-
-    @property
-    def key(self) -> str:
-        p = self.params
-        text = json.dumps({"version": self.VERSION, "robot": self.robot_key, "period": self.period,
-                           "lengths": self.step_lengths.round(6).tolist(), "params": [
-                               p.step_length, p.step_width, p.single_support, p.double_support, p.swing_height,
-                               p.cog_height]}, sort_keys=True)
-        return hashlib.sha256(text.encode()).hexdigest()[:20]
-
-    @property
-    def cache_file(self) -> Path | None:
-        return None if self.cache_dir is None else self.cache_dir / f"gait_{self.key}.npz"
-
-    def _cycle(self, length: float) -> StepCycle:
-        params = dataclasses.replace(self.params, step_length=length)
-        left, right = np.array([0.0, 0.5 * params.step_width]), np.array([0.0, -0.5 * params.step_width])
-        steps = plan_footsteps(left, right, 4, params)
-        pattern = walking_pattern(left, right, steps, params, self.period)
-        # the third swing (steady state): its stance foot and the phase after it
-        swings = [ph for ph in pattern.phases if ph.swing is not None]
-        phase = swings[2]
-        k0 = pattern.index(phase.start)
-        k1 = pattern.index(phase.start + phase.duration + params.double_support)
-        stance_centre = {"left": None, "right": None}
-        for ph in pattern.phases[: pattern.phases.index(phase)]:
-            if ph.swing is not None:
-                stance_centre[ph.swing] = ph.swing_to[:2]
-        centre = stance_centre[phase.stance[0]]
-        if centre is None:
-            centre = left if phase.stance[0] == "left" else right
-        times = pattern.times[k0:k1] - pattern.times[k0]
-        swing = np.array([swing_trajectory(phase.swing_from, phase.swing_to, params.swing_height, phase.duration,
-                                           min(t, phase.duration))[0] for t in times])
-        return StepCycle(length, times, pattern.com[k0:k1] - centre, pattern.com_velocity[k0:k1],
-                         swing - np.array([*centre, 0.0]))
-
-    def lookup(self, step_length: float) -> StepCycle:
-        """The cycle for any step length inside the grid, linearly interpolated between its neighbours."""
-        lengths = self.step_lengths
-        if not lengths[0] - 1e-9 <= step_length <= lengths[-1] + 1e-9:
-            raise ValueError(f"step length {step_length} outside the database's [{lengths[0]}, {lengths[-1]}]")
-        i = int(np.clip(np.searchsorted(lengths, step_length) - 1, 0, len(lengths) - 2))
-        w = (step_length - lengths[i]) / (lengths[i + 1] - lengths[i])
-        a, b = self.cycles[i], self.cycles[i + 1]
-        n = min(len(a.times), len(b.times))
-        return StepCycle(step_length, a.times[:n], (1 - w) * a.com[:n] + w * b.com[:n],
-                         (1 - w) * a.com_velocity[:n] + w * b.com_velocity[:n],
-                         (1 - w) * a.swing[:n] + w * b.swing[:n])
-
-    def _save(self) -> None:
-        self.cache_dir.mkdir(parents=True, exist_ok=True)
-        arrays = {}
-        for i, c in enumerate(self.cycles):
-            arrays.update({f"times_{i}": c.times, f"com_{i}": c.com, f"com_velocity_{i}": c.com_velocity,
-                           f"swing_{i}": c.swing})
-        np.savez(self.cache_file, key=np.array(self.key), lengths=self.step_lengths, **arrays)
-
-    def _load(self) -> list[StepCycle] | None:
-        path = self.cache_file
-        if path is None or not path.is_file():
-            return None
-        with np.load(path) as data:
-            if str(data["key"]) != self.key or not np.array_equal(data["lengths"], self.step_lengths):
-                return None
-            return [StepCycle(float(length), data[f"times_{i}"], data[f"com_{i}"], data[f"com_velocity_{i}"],
-                              data[f"swing_{i}"]) for i, length in enumerate(self.step_lengths)]

@@ -22,6 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wbc_push.cmp import PushSensingOutput
+from wbc_push.estimation import EstimatedState
+from wbc_push.physics import low_pass_alpha
+from wbc_push.taskfile import RegulatorConfig
+
 
 @dataclass(frozen=True)
 class ImpedanceGains:
@@ -59,7 +64,7 @@ class AngularMomentumRegulator:
 
     def _alpha(self, dt: float) -> float:
         if dt != self._alpha_dt:
-            self._alpha_dt, self._alpha_value = dt, 1.0 - math.exp(-2.0 * math.pi * self.momentum_cutoff_hz * dt)
+            self._alpha_dt, self._alpha_value = dt, low_pass_alpha(self.momentum_cutoff_hz, dt)
         return self._alpha_value
 
     def reset(self) -> None:
@@ -85,3 +90,94 @@ class AngularMomentumRegulator:
         rate = -(g.damping * self.rate + g.stiffness * self.angle)
         return RegulatorOutput(self.angle.copy(), self.rate.copy(), np.array([rate[0], rate[1], 0.0]),
                                external_torque(cog_moment))
+
+
+def rotation_roll_pitch(roll: float, pitch: float) -> np.ndarray:
+    """R_y(pitch) R_x(roll)."""
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+    return np.array([[cp, sp * sr, sp * cr], [0.0, cr, -sr], [-sp, cp * sr, cp * cr]])
+
+
+@dataclass(frozen=True)
+class LocomotionFlags:
+    """What the regulator's schedule needs to know of the last tick's locomotion."""
+
+    walking: bool          # a walking pattern plays (or is about to start)
+    stepping: bool         # a capture step is in the air
+    stepping_soon: bool    # the capture point is outside the support: a step may be about to start
+
+
+@dataclass(frozen=True)
+class Regulation:
+    """The regulator stage's answer for one tick. `impedance` is eq. (7)'s state, None while the regulator
+    does not act; then the angular-momentum task is off and the upper body keeps the heading."""
+
+    impedance: RegulatorOutput | None
+    momentum_target: np.ndarray      # L* (world), the measured momentum while acting
+    momentum_rate: np.ndarray        # L̇* = −B θ̇ − K θ while acting
+    momentum_weight: float           # the angular-momentum task's weight this tick
+    torso_tilt: np.ndarray           # (roll, pitch) of the upper-body target in the heading frame
+
+    @staticmethod
+    def idle() -> Regulation:
+        return Regulation(None, np.zeros(3), np.zeros(3), 0.0, np.zeros(2))
+
+
+class RegulatorStage:
+    """Eq. (7) with its schedule. As in the paper, the regulator is enabled when a push is detected. After the
+    push state clears it stays on for `hold_s`, then hands back over `release_s`: its task weight and the
+    upper body's tilt ramp to zero (share s from 1 to 0), so that the QP's answer does not jump when the task
+    leaves; while handing back the impedance state is frozen, not integrated further (at a falling weight θ
+    drifts and pulls the momentum with it).
+
+    It answers pushes the feet take in place, and stays out until this push's regulation ends once a capture
+    step has been taken since the push, while a walking pattern plays (θ integrates the gait's own momentum
+    and drifts to its limit within a step), or while the capture point is outside the support (a step is
+    coming and the COG task needs the whole body)."""
+
+    def __init__(self, config: RegulatorConfig, momentum_weight: float, period: float) -> None:
+        self.config, self.momentum_weight, self.period = config, momentum_weight, period
+        self.impedance = AngularMomentumRegulator(
+            ImpedanceGains.from_frequency(config.inertia, config.natural_frequency_hz, config.damping_ratio),
+            config.max_angle, config.momentum_cutoff_hz)
+        self.enabled = True
+        self.reset()
+
+    def reset(self) -> None:
+        self.impedance.reset()
+        self.regulated_ticks = 0          # ticks whose QP had the regulator's targets
+        self._regulating_since: float | None = None
+        self._released_at: float | None = None
+        self._stepped_since_push = False
+        self._release_output: RegulatorOutput | None = None
+
+    def update(self, est: EstimatedState, sensing: PushSensingOutput, locomotion: LocomotionFlags) -> Regulation:
+        if not self.enabled:
+            return Regulation.idle()
+        rc, t, push = self.config, est.t, sensing.push
+        if push.pushed:
+            if self._regulating_since is None:
+                self.impedance.reset()
+                self._stepped_since_push = locomotion.stepping
+            self._regulating_since, self._released_at = t, None
+        elif self._regulating_since is not None:
+            self._released_at = self._released_at if self._released_at is not None else t
+            if t - self._released_at > rc.hold + rc.release:
+                self._regulating_since = None
+                self._stepped_since_push = False
+        if locomotion.stepping:
+            self._stepped_since_push = True
+        if (self._regulating_since is None or self._stepped_since_push or locomotion.walking
+                or locomotion.stepping_soon):
+            return Regulation.idle()
+        share = 1.0
+        if self._released_at is not None and t - self._released_at > rc.hold:
+            share = max(0.0, 1.0 - (t - self._released_at - rc.hold) / max(rc.release, 1e-9))
+        momentum = est.terms.momentum[3:]
+        if share < 1.0 and self._release_output is not None:
+            out = self._release_output
+        else:
+            out = self.impedance.update(self.period, momentum, sensing.cog_moment)
+            self._release_output = out
+        self.regulated_ticks += 1
+        return Regulation(out, momentum, out.momentum_rate, share * self.momentum_weight, share * out.angle)

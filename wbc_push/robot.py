@@ -46,6 +46,11 @@ class FootSpec:
         return f"{self.name}_sole"
 
 
+def sole_centre(foot: FootSpec) -> np.ndarray:
+    """The centre of a foot's sole (x, y in its sole frame): the mean of the sole polygon's corners."""
+    return foot.sole_polygon.mean(axis=0)
+
+
 @dataclass(frozen=True)
 class RobotSpec:
     """Everything robot-specific, read from one robot file and checked against its URDF."""

@@ -12,7 +12,7 @@ T_remaining, during which the DCM keeps diverging from the current support point
 
 Step targets are limited by the robot file's maximum step length and a lateral band that keeps the feet
 from crossing (narrower for a long step, whose feet pass each other: it may land in line with the COG);
-when one step cannot reach ξ_td, more steps follow (`plan_capture_steps`).
+one step at a time (a second one follows from the state after the first lands).
 """
 
 from __future__ import annotations
@@ -23,9 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wbc_push.physics import GRAVITY
 from wbc_push.types import lateral_sign, other_foot
-
-GRAVITY = 9.81
 
 
 def orbital_energy(x: float, xd: float, x_support: float, cog_height: float, gravity: float = GRAVITY) -> float:
@@ -79,28 +78,6 @@ def limit_step(target: np.ndarray, stance: np.ndarray, swing_side: float, limits
     return np.array([stance[0] + dx, stance[1] + swing_side * lateral])
 
 
-def plan_capture_steps(com: np.ndarray, com_velocity: np.ndarray, support: np.ndarray, stance_foot: np.ndarray,
-                       swing_side: float, omega: float, time_remaining: float, step_time: float,
-                       limits: StepLimits, max_steps: int = 4) -> list[np.ndarray]:
-    """Footholds (x, y) that capture the LIPM, alternating feet, each within the limits.
-
-    The first lands at the delay-aware target (clamped); if the clamped step leaves the capture point
-    outside reach, the DCM is propagated over the next step time about the new support, and so on.
-    """
-    xi = com + com_velocity / omega
-    target = delay_aware_target(xi, support, omega, time_remaining)
-    steps: list[np.ndarray] = []
-    stance, side = stance_foot.copy(), swing_side
-    for _ in range(max_steps):
-        foot = limit_step(target, stance, side, limits)
-        steps.append(foot)
-        if np.allclose(foot, target, atol=1e-6) or np.linalg.norm(target - foot) < 1e-3:
-            break
-        target = delay_aware_target(target, foot, omega, step_time)
-        stance, side = foot, -side
-    return steps
-
-
 @dataclass(frozen=True)
 class CaptureStep:
     """One reactive step: the swing sole frame moves from `start` to `target` (world, 3-D) in `duration`."""
@@ -133,10 +110,12 @@ class StepController:
     to the step limits."""
 
     def __init__(self, omega: float, limits: StepLimits, step_time: float,
-                 sole_offsets: dict[str, np.ndarray], swing_choice_margin: float = math.inf) -> None:
+                 sole_offsets: dict[str, np.ndarray], swing_choice_margin: float = math.inf,
+                 side_step_ratio: float = 0.5) -> None:
         self.omega, self.limits, self.step_time = omega, limits, step_time
         self.sole_offsets = sole_offsets
         self.swing_choice_margin = swing_choice_margin
+        self.side_step_ratio = side_step_ratio
 
     def _step_toward(self, xi: np.ndarray, centres: dict[str, np.ndarray], swing: str,
                      duration: float) -> tuple[float, bool]:
@@ -158,8 +137,9 @@ class StepController:
         """The swing foot for a capture step from double support. A foot whose step toward ξ_td would cross
         the legs is not lifted when the other's would not; between two that both can step toward it, the
         one whose step falls short of ξ_td by more than `swing_choice_margin` less (lifting the foot the COG
-        stands over leaves the other far from ξ_td). Otherwise: the foot on the side ξ is heading to, or
-        the one farther from ξ."""
+        stands over leaves the other far from ξ_td). Otherwise: the foot on the side ξ is heading to (when its
+        sideways offset from the feet's middle exceeds `side_step_ratio` times its fore-aft one), or the one
+        farther from ξ."""
         steps = {f: self._step_toward(xi, centres, f, duration) for f in ("left", "right")}
         open_feet = [f for f, (_, crossing) in steps.items() if not crossing]
         if len(open_feet) == 1:
@@ -168,7 +148,7 @@ class StepController:
             return min(open_feet, key=lambda f: steps[f][0])
         mid = 0.5 * (centres["left"] + centres["right"])
         lateral = xi[1] - mid[1]
-        if abs(lateral) > 0.5 * abs(xi[0] - mid[0]):
+        if abs(lateral) > self.side_step_ratio * abs(xi[0] - mid[0]):
             return "left" if lateral > 0 else "right"
         return max(centres, key=lambda f: float(np.linalg.norm(centres[f] - xi)))
 

@@ -40,6 +40,9 @@ class WbcConfig:
     swing_foot: PDTask                # 6 gains: position xyz, orientation xyz
     acceleration_weight: float
     wrench_weight: np.ndarray        # per sole-wrench component (f_x, f_y, f_z, m_x, m_y, m_z)
+    solver_eps_abs: float            # ProxQP's absolute tolerance
+    solver_max_iter: int             # ProxQP's iteration limit
+    check_tolerance: float           # a solution breaking a torque or contact row by more than this is rejected
 
 
 @dataclass(frozen=True)
@@ -106,6 +109,8 @@ class PushMonitorConfig:
     min_duration: float
     walking_threshold: float      # while walking the pelvis IMU's acceleration strays further from the COG's
     walking_release_threshold: float
+    flight_force_fraction: float  # a vertical ground reaction below this share of the weight is flight: no CMP
+    side_within_deg: float        # a push direction this close to ±90° of the heading is a side push
 
 
 @dataclass(frozen=True)
@@ -131,6 +136,7 @@ class GaitConfig:
     initial_hold: float
     final_hold: float             # the last part of the final double support, the ZMP held at the stance centre
     landing_tolerance: float      # a walking foot that lands farther than this from its plan moves the rest of the walk
+    side_by_side_tolerance: float # feet closer than this along the heading are side by side: the left one steps first
 
 
 @dataclass(frozen=True)
@@ -163,6 +169,11 @@ class SteppingConfig:
     recentre_time: float          # target moves to the middle of the feet with this time constant
     resume_max_width: float       # a walk resumes from sole centres at most this far apart sideways; from a wider
                                   # stance the foot farther from the capture point first steps in
+    resume_rest_velocity: float   # "at rest" before an interrupted walk resumes: horizontal COG speed below this
+    recent_landing: float         # a standing capture step this soon after the last landing lifts its stance foot
+    side_step_ratio: float        # from double support, ξ off the feet's middle sideways by more than this times its
+                                  # fore-aft offset: the foot on that side steps (when the shortfalls do not decide)
+    toe_heel_within_deg: float    # a support edge whose normal is within this of the heading is a toe or heel edge
 
 
 @dataclass(frozen=True)
@@ -259,6 +270,9 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         swing_foot=_pd_task(w.section("swing_foot"), 6),
         acceleration_weight=reg.number("acceleration_weight", low=0.0),
         wrench_weight=reg.array("wrench_weight", (6,)),
+        solver_eps_abs=w.number("solver_eps_abs", low=1e-12, high=1e-2),
+        solver_max_iter=int(w.number("solver_max_iter", low=1, high=1e6)),
+        check_tolerance=w.number("check_tolerance", low=0.0, high=1.0),
     )
     s = root.section("sim")
     noise = SensorNoise()
@@ -321,7 +335,9 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
     walking = pm.number("walking_threshold_m", low=1e-4, high=1.0)
     push_monitor = PushMonitorConfig(threshold, pm.number("release_threshold_m", low=1e-5, high=threshold),
                                      pm.number("min_duration_s", low=0.0, high=1.0), walking,
-                                     pm.number("walking_release_threshold_m", low=1e-5, high=walking))
+                                     pm.number("walking_release_threshold_m", low=1e-5, high=walking),
+                                     pm.number("flight_force_fraction_of_weight", low=0.0, high=1.0),
+                                     pm.number("side_within_deg", low=0.0, high=90.0))
     for key, on, off in (("release_threshold_m", threshold, push_monitor.release_threshold),
                          ("walking_release_threshold_m", walking, push_monitor.walking_release_threshold)):
         if not off < on:
@@ -344,6 +360,7 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         initial_hold=gs.number("initial_hold_s", low=0.0, high=20.0),
         final_hold=gs.number("final_hold_s", low=0.0, high=20.0),
         landing_tolerance=gs.number("landing_tolerance_m", low=0.0, high=1.0),
+        side_by_side_tolerance=gs.number("side_by_side_tolerance_m", low=0.0, high=0.5),
     )
     st = root.section("stepping")
     stepping = SteppingConfig(
@@ -373,6 +390,10 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         recentre_after=st.number("recentre_after_s", low=0.0, high=10.0),
         recentre_time=st.number("recentre_time_constant_s", low=0.01, high=10.0),
         resume_max_width=st.number("resume_max_width_m", low=0.0, high=5.0),
+        resume_rest_velocity=st.number("resume_rest_velocity_mps", low=0.0, high=1.0),
+        recent_landing=st.number("recent_landing_s", low=0.0, high=10.0),
+        side_step_ratio=st.number("side_step_ratio", low=0.0, high=100.0),
+        toe_heel_within_deg=st.number("toe_heel_within_deg", low=0.0, high=90.0),
     )
     if not gait.final_hold < gait.final_double_support:
         raise ConfigError(path, "gait.final_hold_s",
@@ -387,3 +408,5 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         raise ConfigError(path, "stepping.long_step_from_m", f"a number above wide_until_m ({stepping.wide_until})",
                           stepping.long_step_from)
     return TaskConfig(path, wbc, sim, trial, estimation, push_monitor, regulator, gait, stepping)
+
+ControllerConfig = TaskConfig   # what the controller reads of a task file (its own type: next commit)

@@ -18,12 +18,14 @@ from pathlib import Path
 import numpy as np
 
 from wbc_push.capturability import bound_delta_v, convex_hull, distance_to_edge, lipm_omega
-from wbc_push.controller import TickInfo, make_controller
+from wbc_push.controller import TickInfo
+from wbc_push.locomotion import Mode
 from wbc_push.robot import RobotSpec, load_robot
 from wbc_push.sim.metrics import angular_momentum_decay, detection, estimator_rms, false_detections, zmp_peak_to_peak
 from wbc_push.sim.simulation import Simulation
 from wbc_push.taskfile import TaskConfig, load_tasks
 from wbc_push.types import JointCommand, PushSpec
+from wbc_push.variants import can_switch, make_controller, switch_variant
 
 GAITS = ("stand", "walk")
 
@@ -99,17 +101,16 @@ class TrialLog:
         c["com_vel_est"].append(est.com_velocity if est is not None else nan3)
         c["zmp_est"].append(est.zmp if est is not None else nan2)
         c["zmp_measured"].append(est.zmp_measured if est is not None else nan2)
-        c["cmp"].append(info.cmp if info is not None and info.cmp is not None else nan2)
-        c["cog_moment"].append(info.cog_moment if info is not None and info.cog_moment is not None else nan2)
-        regulator = info.regulator if info is not None else None
+        c["cmp"].append(info.sensing.cmp if info is not None else nan2)
+        c["cog_moment"].append(info.sensing.cog_moment if info is not None else nan2)
+        regulator = info.regulation.impedance if info is not None else None
         c["regulator_angle"].append(regulator.angle if regulator is not None else nan2)
-        push = info.push if info is not None else None
+        push = info.sensing.push if info is not None else None
         c["pushed"].append(bool(push.pushed) if push is not None else False)
         c["push_direction_deg"].append(push.direction_deg if push is not None and push.direction_deg is not None
                                        else np.nan)
         c["step_time_s"].append(info.step_time_s if info is not None else np.nan)
-        c["zmp_reference"].append(info.zmp_reference if info is not None and info.zmp_reference is not None
-                                  else nan2)
+        c["zmp_reference"].append(info.references.zmp if info is not None else nan2)
         c["feet"].append(sim.foot_positions())
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -224,8 +225,12 @@ class TrialRun:
         return (self.fell or self.sim.time >= self.duration - 1e-9
                 or (self.stop_when_decided and self.verdict is not None))
 
+    def _capture_steps(self) -> list:
+        locomotion = getattr(self.controller, "locomotion", None)
+        return locomotion.capture_steps if locomotion is not None else []
+
     def _capture_steps_since_push(self) -> int:
-        return len(getattr(self.controller, "capture_steps", [])) - (self._capture_steps_before_push or 0)
+        return len(self._capture_steps()) - (self._capture_steps_before_push or 0)
 
     def _judge(self) -> bool:
         """The recovery verdict at the window's end (see the class docstring)."""
@@ -233,7 +238,7 @@ class TrialRun:
         at_rest = math.hypot(speed[0], speed[1]) < self.tasks.trial.rest_velocity
         if not self.walking:
             return at_rest
-        walking_again = bool(getattr(self.controller, "walking", False))
+        walking_again = self.controller.locomotion.walking
         return self._capture_steps_since_push() <= self.MAX_RECOVERY_STEPS and (walking_again or at_rest)
 
     def tick(self) -> None:
@@ -243,7 +248,7 @@ class TrialRun:
             self.walk_requested = True
         if spec.push is not None and self.bound is None and sim.time >= self.push_start - 1e-9:
             self.bound = push_bounds(sim, spec.push.direction_deg, self.robot, tasks.trial.bound_steps)
-            self._capture_steps_before_push = len(getattr(controller, "capture_steps", []))
+            self._capture_steps_before_push = len(self._capture_steps())
         state = sim.read_state()
         command = controller.step(state)
         sim.apply(command)
@@ -255,8 +260,9 @@ class TrialRun:
         self.drift = max(self.drift, math.hypot(pelvis[0] - self.pelvis0[0], pelvis[1] - self.pelvis0[1]))
         if self.metrics or self.keep_log:
             self.log.record(sim, controller.last_info, command, pelvis)
-        if self.walking and getattr(controller, "gait", None) is not None:
-            com, target = sim.true_com(), controller.qp.com.target
+        info = controller.last_info
+        if self.walking and info is not None and info.locomotion.mode is Mode.WALK:
+            com, target = sim.true_com(), info.references.com.position
             self.tracking.append(math.hypot(com[0] - target[0], com[1] - target[1]))
         if sim.fallen(tasks.trial):
             self.fell, self.fall_time = True, sim.time
@@ -295,8 +301,7 @@ class TrialRun:
         if self.spec.push is None or self.bound is not None:
             raise ValueError("finish_forked needs a push trial stopped before its push began")
         variant = self.spec.variant if variant is None else variant
-        if variant != self.spec.variant and not (hasattr(self.controller, "can_become")
-                                                 and self.controller.can_become(variant)):
+        if not can_switch(self.controller, variant):
             raise ValueError(f"this '{self.spec.variant}' run cannot finish as '{variant}'")
         spec = dataclasses.replace(self.spec, push=push, variant=variant)
         if not hasattr(os, "fork"):
@@ -309,7 +314,7 @@ class TrialRun:
             try:
                 os.close(read_end)
                 if variant != self.spec.variant:
-                    self.controller.become(variant)
+                    switch_variant(self.controller, variant)
                 self.spec = spec
                 self._add_push(push)
                 payload = pickle.dumps(("result", self.finish()))
@@ -348,19 +353,20 @@ class TrialRun:
                 metrics["am_decay_s"] = angular_momentum_decay(arrays, self.push_start, self.push_end)
                 metrics["zmp_p2p_m"] = zmp_peak_to_peak(arrays, self.push_end, spec.push.direction_deg)
             metrics["push_detections"] = false_detections(arrays)
+        locomotion = getattr(controller, "locomotion", None)
         if self.walking or spec.push is not None:
-            metrics["steps_taken"] = int(getattr(controller, "steps_taken", 0))
-        if spec.push is not None and hasattr(controller, "regulated_ticks"):
-            metrics["regulated_ticks"] = int(controller.regulated_ticks)   # 0: the regulator never acted
+            metrics["steps_taken"] = locomotion.steps_taken if locomotion is not None else 0
+        if spec.push is not None and locomotion is not None:
+            metrics["regulated_ticks"] = controller.regulator.regulated_ticks   # 0: the regulator never acted
         if self.walking:
             metrics["distance_m"] = float(sim.pelvis_position()[0] - self.pelvis0[0])
             tracking = self.tracking
             metrics["com_tracking_rms_m"] = float(np.sqrt(np.mean(np.square(tracking)))) if tracking else None
         if self.walking or spec.push is not None:
-            steps = list(getattr(controller, "capture_steps", []))
+            steps = self._capture_steps()
             metrics["capture_steps"] = len(steps)
             extensions = [s.extension for s in steps if s.extension is not None]
-            extensions += list(getattr(controller, "walk_extensions", []))
+            extensions += locomotion.walk_extensions if locomotion is not None else []
             metrics["step_extension_m"] = extensions[0] if extensions else (0.0 if self.walking else None)
         if self.bound is not None:
             metrics.update(self.bound)

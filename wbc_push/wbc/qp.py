@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from wbc_push.capturability import polygon_halfplanes
+from wbc_push.references import WholeBodyReferences
 from wbc_push.robot import FootSpec, RobotSpec
 from wbc_push.taskfile import WbcConfig
 from wbc_push.wbc.solvers import INFINITY, QpProblem, make_solver
@@ -113,7 +114,7 @@ class WholeBodyQP:
             for name, foot in self.feet.items()
         }
         self.tau_limit = config.torque_limit_scale * robot.tau_max
-        self.solver = make_solver(config.solver)
+        self.solver = make_solver(config.solver, config.solver_eps_abs, config.solver_max_iter)
         self._layouts: dict[tuple[str, ...], _Layout] = {}
 
     @property
@@ -224,11 +225,13 @@ class WholeBodyQP:
         """τ = M_a a + h_a − J_aᵀ f: the problem's torque rows times x, plus h_a."""
         return problem.C[: self.n_joints] @ x + terms.nonlinear[BASE_DOFS:]
 
-    def check(self, problem: QpProblem, x: np.ndarray, tol: float = 1e-4) -> str | None:
-        """Why the solver's x must not reach the motors, or None: non-finite, torque or contact rows broken.
+    def check(self, problem: QpProblem, x: np.ndarray) -> str | None:
+        """Why the solver's x must not reach the motors, or None: non-finite, or a torque or contact row broken
+        by more than the task file's `check_tolerance` (relative to the bound, plus 1).
 
         The torque rows come first in C, so one product checks torque limits, friction, CoP and f_z ≥ f_min.
         """
+        tol = self.config.check_tolerance
         Cx = problem.C @ x
         if not math.isfinite(Cx.sum()):
             return "non-finite solution"
@@ -239,8 +242,27 @@ class WholeBodyQP:
             return f"{kind} violated"
         return None
 
-    def solve(self, terms: ModelTerms, stance: tuple[str, ...]) -> WbcSolution:
+    def set_references(self, references: WholeBodyReferences) -> None:
+        """Every task target of this tick from `references` (the only place they are written)."""
+        r = references
+        self.com.set_measurement(*r.com_feedback)
+        self.com.set_target(r.com.position, r.com.velocity, r.com.acceleration)
+        self.angular_momentum.weight = r.momentum.weight
+        self.angular_momentum.set_target(r.momentum.target, r.momentum.rate)
+        self.torso.set_target(r.torso)
+        self.pelvis.set_target(r.pelvis)
+        swing = r.swing
+        for name, task in self.swing.items():
+            task.active = swing is not None and name == swing.foot
+            if task.active:
+                task.set_target(swing.position, swing.velocity, swing.acceleration, swing.rotation)
+
+    def solve(self, terms: ModelTerms, references: WholeBodyReferences) -> WbcSolution:
+        """One tick: the tasks take `references`, the problem is built at `terms` for the references' stance
+        and solved; an answer that breaks a torque or contact row is reported, not returned."""
         start = time.perf_counter()
+        self.set_references(references)
+        stance = references.stance
         problem = self.build(terms, stance)
         build_time = time.perf_counter() - start
         result = self.solver.solve(problem)

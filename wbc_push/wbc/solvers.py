@@ -45,10 +45,11 @@ class ProxsuiteSolver:
 
     name = "proxsuite"
 
-    def __init__(self, eps_abs: float = 1e-6, max_iter: int = 200) -> None:
+    def __init__(self, eps_abs: float, max_iter: int) -> None:
         self.eps_abs, self.max_iter = eps_abs, max_iter
         self._qp = None
         self._dims: tuple[int, int, int] | None = None
+        self.retries = 0      # warm-started solves that failed and were solved again from scratch
 
     def reset(self) -> None:
         self._qp, self._dims = None, None
@@ -75,6 +76,7 @@ class ProxsuiteSolver:
         if warm and self._qp.results.info.status != _SOLVED:
             # When the problem has changed a lot since that first tick (a capture step), the warm start with
             # its preconditioner can end in a false "infeasible": solve it once more from scratch.
+            self.retries += 1
             self._fresh(p, dims)
             self._qp.solve()
         elapsed = time.perf_counter() - start
@@ -110,5 +112,6 @@ class QpsolversSolver:
         return QpResult(x if ok else None, ok, "solved" if ok else "failed", elapsed)
 
 
-def make_solver(name: str) -> ProxsuiteSolver | QpsolversSolver:
-    return ProxsuiteSolver() if name == "proxsuite" else QpsolversSolver(name)
+def make_solver(name: str, eps_abs: float, max_iter: int) -> ProxsuiteSolver | QpsolversSolver:
+    """ProxQP (warm-started, with the task file's tolerance and iteration limit) or a qpsolvers backend."""
+    return ProxsuiteSolver(eps_abs, max_iter) if name == "proxsuite" else QpsolversSolver(name)
