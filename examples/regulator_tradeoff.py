@@ -57,10 +57,10 @@ class Setting:
 def apply_setting(tasks: TaskConfig, setting: Setting) -> TaskConfig:
     """The task configuration with the setting's regulator weight and natural frequency."""
     if setting.weight is not None:
-        tasks = dataclasses.replace(tasks, wbc=dataclasses.replace(tasks.wbc, angular_momentum_weight=setting.weight))
+        tasks = tasks.with_controller(wbc=dataclasses.replace(tasks.wbc, angular_momentum_weight=setting.weight))
     if setting.frequency_hz is not None:
-        tasks = dataclasses.replace(
-            tasks, regulator=dataclasses.replace(tasks.regulator, natural_frequency_hz=setting.frequency_hz))
+        tasks = tasks.with_controller(
+            regulator=dataclasses.replace(tasks.regulator, natural_frequency_hz=setting.frequency_hz))
     return tasks
 
 

@@ -69,7 +69,7 @@ def test_nan_and_stale_input_give_safe_commands_and_are_counted(g1, tasks):
 def test_failed_qp_gives_safe_command_within_limits(g1, tasks):
     impossible = dataclasses.replace(tasks.wbc, min_normal_force=1000.0, torque_limit_scale=0.1)
     sim = Simulation(g1, tasks.sim)
-    ctrl = PushRecoveryController(g1, dataclasses.replace(tasks, wbc=impossible), sim.control_period)
+    ctrl = PushRecoveryController(g1, tasks.with_controller(wbc=impossible), sim.control_period)
     cmd = ctrl.step(sim.read_state())
     assert cmd.safe_fallback
     assert ctrl.stats.qp_failures == 1

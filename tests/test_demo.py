@@ -13,7 +13,7 @@ from PIL import Image
 
 from wbc_push.analysis.demo import gif_frame_durations, load_demo_settings, max_cog_excursion, run_demo
 from wbc_push.analysis.plots import push_axes
-from wbc_push.config import REPO_ROOT, ConfigError
+from wbc_push.config import ConfigError, resolve_data_file
 from wbc_push.taskfile import load_tasks
 
 SHORT_TRIAL_S = 1.5     # settle (1 s) + the push + a little recovery: enough to exercise the pipeline
@@ -27,7 +27,7 @@ def test_default_task_file_has_a_valid_demo_table(tasks):
 
 
 def _task_file_with_demo_line(tmp_path: Path, old: str, new: str) -> Path:
-    text = (REPO_ROOT / "tasks" / "default.toml").read_text(encoding="utf-8")
+    text = resolve_data_file("tasks", "default").read_text(encoding="utf-8")
     assert old in text
     path = tmp_path / "tasks.toml"
     path.write_text(text.replace(old, new), encoding="utf-8")
@@ -37,7 +37,7 @@ def _task_file_with_demo_line(tmp_path: Path, old: str, new: str) -> Path:
 @pytest.mark.parametrize(("old", "new", "key"), [
     ("dv_mps = 0.2", "dv_mps = -0.2", "demo.dv_mps"),
     ("video_width = 480", "video_width = 48.5", "demo.video_width"),
-    ("push_body = \"pelvis\"", "push_body = \"pelvis\"\nspeed = 3", "demo.speed"),
+    ("push_duration_s = 0.1", "push_duration_s = 0.1\nspeed = 3", "demo.speed"),
 ])
 def test_bad_demo_values_name_the_key(tmp_path, old, new, key):
     path = _task_file_with_demo_line(tmp_path, old, new)

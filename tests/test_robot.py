@@ -9,10 +9,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from wbc_push.config import REPO_ROOT, ConfigError
+from wbc_push.config import ConfigError, resolve_data_file
 from wbc_push.robot import load_robot, standing_configuration
 
-G1_FILE = REPO_ROOT / "robots" / "g1.toml"
+G1_FILE = resolve_data_file("robots", "g1")
 
 
 def test_g1_loads_with_urdf_mass_and_motor_order(g1):
@@ -91,3 +91,18 @@ def test_syntax_error_names_the_file(tmp_path):
     path.write_text("[model\nname = 'x'")
     with pytest.raises(ConfigError, match=re.escape("bad.toml")):
         load_robot(str(path))
+
+
+def test_an_unknown_key_in_the_robot_file_names_file_key_and_allowed_keys(tmp_path):
+    path = _broken_copy(tmp_path, 'imu_link = "imu_in_pelvis"', 'imu_link = "imu_in_pelvis"\nimu_rate_hz = 500.0')
+    with pytest.raises(ConfigError) as err:
+        load_robot(str(path))
+    assert err.value.key == "sensors.imu_rate_hz" and err.value.path == str(path)
+    assert "['ankle_force_torque', 'control_rate_hz', 'imu_link']" in str(err.value)
+
+
+def test_an_unknown_foot_table_is_an_error(tmp_path):
+    path = _broken_copy(tmp_path, "[sensors]", "[feet.middle]\nlink = \"pelvis\"\n\n[sensors]")
+    with pytest.raises(ConfigError, match=re.escape("['left', 'right']")) as err:
+        load_robot(str(path))
+    assert err.value.key == "feet.middle"

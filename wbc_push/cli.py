@@ -37,8 +37,8 @@ def _print(payload: dict, as_json: bool, title: str) -> None:
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", default="g1", help="robot file: name under robots/ or a path (default g1)")
-    p.add_argument("--tasks", default="default", help="task file: name under tasks/ or a path")
+    p.add_argument("--robot", default="g1", help="robot file: a shipped name or a path (default g1)")
+    p.add_argument("--tasks", default="default", help="task file: a shipped name or a path")
     p.add_argument("--variant", default="full", choices=VARIANTS, help="controller variant")
     p.add_argument("--rate", type=float, default=None, help="control rate in Hz (default: the robot file's)")
     p.add_argument("--noise", action="store_true", help="add the task file's [sim.noise] to every sensor reading")
@@ -238,7 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(func=cmd_demo)
 
     reproduce = sub.add_parser("reproduce", help="the paper's walking push experiments (§III), with a report")
-    reproduce.add_argument("--robot", default="g1", help="robot file: name under robots/ or a path (default g1)")
+    reproduce.add_argument("--robot", default="g1", help="robot file: a shipped name or a path (default g1)")
     reproduce.add_argument("--tasks", default="paper", help="task file (default paper: the paper's slow walk)")
     reproduce.add_argument("--out", default="out/reproduce", help="output folder (default out/reproduce)")
     reproduce.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
@@ -246,8 +246,8 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.set_defaults(func=cmd_reproduce)
 
     envelope = sub.add_parser("envelope", help="push envelopes: largest recovered ΔV per variant, phase, direction")
-    envelope.add_argument("--robot", default="g1", help="robot file: name under robots/ or a path (default g1)")
-    envelope.add_argument("--tasks", default="default", help="task file: name under tasks/ or a path")
+    envelope.add_argument("--robot", default="g1", help="robot file: a shipped name or a path (default g1)")
+    envelope.add_argument("--tasks", default="default", help="task file: a shipped name or a path")
     envelope.add_argument("--gait", default="stand", choices=GAITS)
     envelope.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated controller variants")
     envelope.add_argument("--directions", type=int, default=8,

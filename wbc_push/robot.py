@@ -1,4 +1,5 @@
-"""Robot description: `robots/<name>.toml` plus the URDF it names, as a validated `RobotSpec`.
+"""Robot description: a robot file (`wbc_push/robots/<name>.toml`, or a path) plus the URDF it names, as a
+validated `RobotSpec`.
 
 The URDF comes from an installed package (`example-robot-data` ships its files under
 `site-packages/cmeel.prefix/share/example-robot-data/`); nothing robot-specific is written in Python.
@@ -15,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from wbc_push.config import ConfigError, Section, load_toml, resolve_data_file
+from wbc_push.config import ConfigError, Section, check_known_keys, load_toml, resolve_data_file
 
 FOOT_NAMES = ("left", "right")
 
@@ -92,7 +93,8 @@ def _polygon_is_ccw_convex(poly: np.ndarray) -> bool:
 
 
 def load_robot(name_or_path: str) -> RobotSpec:
-    """Load and validate `robots/<name>.toml` (or a path to a robot file)."""
+    """Load and validate a robot file: a shipped name (`g1`: `wbc_push/robots/g1.toml`) or a path to one.
+    Every key is checked, and a key the loader does not read is an error."""
     path = resolve_data_file("robots", name_or_path)
     root = Section(path, load_toml(path))
     model_sec = root.section("model")
@@ -160,7 +162,7 @@ def load_robot(name_or_path: str) -> RobotSpec:
     if not full.existFrame(imu_link):
         raise ConfigError(path, "sensors.imu_link", "a link of the URDF", imu_link)
     balance = root.section("balance")
-    return RobotSpec(
+    spec = RobotSpec(
         path=path,
         name=model_sec.string("name"),
         urdf_path=urdf_path,
@@ -185,6 +187,8 @@ def load_robot(name_or_path: str) -> RobotSpec:
         v_max=full.velocityLimit[6:].copy(),
         tau_max=full.effortLimit[6:].copy(),
     )
+    check_known_keys(root)
+    return spec
 
 
 def _leg_length(model: pin.Model, q_standing: np.ndarray, foot: FootSpec) -> float:

@@ -1,14 +1,32 @@
-"""Task file (`tasks/<name>.toml`): QP weights and gains, simulation and trial settings, validated."""
+"""Task files (`wbc_push/tasks/<name>.toml`, or a path): the controller's settings, and an experiment's.
+
+A task file holds the controller's tables (`[wbc]`, `[estimation]`, `[push_monitor]`, `[regulator]`,
+`[gait]`, `[stepping]`: `ControllerConfig`, all a deployment needs, `load_controller_config`) and an
+experiment's (`[sim]`, `[trial]`, `[fall]`, with the controller's: `TaskConfig`, `load_tasks`), plus tables
+that only some commands read (`EXPERIMENT_TABLES`: `[demo]`, `[reproduce]`, read through `task_table`).
+A file may start with `extends = "<name>"` (a shipped task file) or `extends = "<path>.toml"` (relative to
+the extending file) and override only what differs, key by key. Every key of every table is validated, and
+a key that nothing reads is an error naming the file it is written in.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from wbc_push.config import ConfigError, Section, load_toml, resolve_data_file
+from wbc_push.config import (
+    ConfigError,
+    Section,
+    check_known_keys,
+    key_sources,
+    load_toml,
+    resolve_data_file,
+    shipped_names,
+)
 
 SOLVERS_NATIVE = ("proxsuite",)
 
@@ -163,19 +181,75 @@ class SteppingConfig:
     recentre_time: float          # target moves to the middle of the feet with this time constant
     resume_max_width: float       # a walk resumes from sole centres at most this far apart sideways; from a wider
                                   # stance the foot farther from the capture point first steps in
+    resume_rest_velocity: float   # after a capture step, "at rest" for resuming the walk: COG speed below this
+
+
+EXPERIMENT_TABLES: dict[str, tuple[str, ...]] = {
+    # `wbc-push demo` (wbc_push.analysis.demo)
+    "demo": ("dv_mps", "directions_deg", "push_duration_s", "push_body", "video_fps", "video_width", "video_height",
+             "camera_distance_m", "camera_elevation_deg", "camera_azimuth_offset_deg", "walk_steps", "walk_dv_mps",
+             "walk_push_in_single_support"),
+    # `wbc-push reproduce` (wbc_push.analysis.reproduce)
+    "reproduce": ("paper_force_n", "paper_duration_s", "paper_mass_kg", "scales", "steps", "push_body",
+                  "push_in_single_support", "paper"),
+    "reproduce.paper": ("am_decay_s", "back_extension_m", "front_stop_m", "back_stop_m",
+                        "back_stop_past_reference_m"),
+}
+"""Tables only some commands read, each with its keys: known to the loaders, validated by their commands."""
+
+EXPERIMENT_SECTIONS = ("sim", "trial", "fall")   # the tables `load_tasks` needs beyond the controller's
 
 
 @dataclass(frozen=True)
-class TaskConfig:
+class ControllerConfig:
+    """The task file's settings the controller reads, and nothing else (no simulator, no trial)."""
+
     path: Path
     wbc: WbcConfig
-    sim: SimConfig
-    trial: TrialConfig
     estimation: EstimationConfig
     push_monitor: PushMonitorConfig
     regulator: RegulatorConfig
     gait: GaitConfig
     stepping: SteppingConfig
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """An experiment's task file: the controller's settings, the simulation's and the trials' (with the fall
+    test). The controller's tables are also read through properties of the same names (`tasks.gait`)."""
+
+    path: Path
+    controller: ControllerConfig
+    sim: SimConfig
+    trial: TrialConfig
+
+    @property
+    def wbc(self) -> WbcConfig:
+        return self.controller.wbc
+
+    @property
+    def estimation(self) -> EstimationConfig:
+        return self.controller.estimation
+
+    @property
+    def push_monitor(self) -> PushMonitorConfig:
+        return self.controller.push_monitor
+
+    @property
+    def regulator(self) -> RegulatorConfig:
+        return self.controller.regulator
+
+    @property
+    def gait(self) -> GaitConfig:
+        return self.controller.gait
+
+    @property
+    def stepping(self) -> SteppingConfig:
+        return self.controller.stepping
+
+    def with_controller(self, **tables: object) -> TaskConfig:
+        """A copy with some of the controller's tables replaced (`tasks.with_controller(wbc=...)`)."""
+        return dataclasses.replace(self, controller=dataclasses.replace(self.controller, **tables))
 
 
 def _pd_task(sec: Section, dim: int) -> PDTask:
@@ -186,7 +260,7 @@ def _pd_task(sec: Section, dim: int) -> PDTask:
         else:
             arr = np.full(dim, sec.number(key))
         if np.any(arr < 0):
-            raise ConfigError(sec.path, f"{sec.prefix}.{key}", "non-negative gains", raw)
+            raise ConfigError(sec.file_of(key), f"{sec.prefix}.{key}", "non-negative gains", raw)
         return arr
 
     return PDTask(sec.number("weight", low=0.0), gain("kp"), gain("kd"))
@@ -199,39 +273,51 @@ def _merged(base: dict, override: dict) -> dict:
     return out
 
 
-def read_task_table(path: Path, seen: tuple[Path, ...] = ()) -> dict:
-    """A task file may start with `extends = "<name>"`: its tables override that file's, key by key."""
+def _read_chain(path: Path, seen: tuple[Path, ...]) -> tuple[dict, dict[str, Path]]:
+    """A task file's tables merged over what it extends, and the file each dotted key is written in."""
     data = load_toml(path)
     parent = data.pop("extends", None)
+    own = key_sources(data, path)
     if parent is None:
-        return data
+        return data, own
     if not isinstance(parent, str):
-        raise ConfigError(path, "extends", "the name of another task file", parent)
-    parent_path = resolve_data_file("tasks", parent)
-    if parent_path.resolve() in seen:
+        raise ConfigError(path, "extends", "the name of a shipped task file, or a path to one (relative to this file)",
+                          parent)
+    try:
+        parent_path = resolve_data_file("tasks", parent, relative_to=path.parent)
+    except ConfigError as exc:
+        raise ConfigError(path, "extends", f"one of {shipped_names('tasks')} or the path of a task file relative "
+                          f"to this one (none at {exc.path})", parent) from exc
+    if parent_path.resolve() in (*seen, path.resolve()):
         raise ConfigError(path, "extends", "a chain of task files without a cycle", parent)
-    return _merged(read_task_table(parent_path, (*seen, path.resolve())), data)
+    base, base_sources = _read_chain(parent_path, (*seen, path.resolve()))
+    return _merged(base, data), {**base_sources, **own}
 
 
-def task_table(tasks: TaskConfig, name: str, keys: Sequence[str]) -> Section:
+def read_task_file(path: Path) -> Section:
+    """The root table of the task file at `path`, what it extends merged in, each key's own file remembered."""
+    data, sources = _read_chain(path, ())
+    root = Section(path, data, sources=sources)
+    root.declare("extends")
+    return root
+
+
+def task_table(tasks: TaskConfig | ControllerConfig, name: str, keys: Sequence[str] | None = None) -> Section:
     """The `[name]` table of the task file behind `tasks` (what it extends included), for tables that only
-    some commands read (`[demo]`, `[reproduce]`); a missing table or a key not in `keys` is an error
-    naming the file and the key."""
-    path = tasks.path
-    root = Section(path, read_task_table(path))
+    some commands read (`[demo]`, `[reproduce]`); a missing table or a key not in `keys` (by default the
+    table's keys in `EXPERIMENT_TABLES`) is an error naming the file and the key."""
+    keys = EXPERIMENT_TABLES[name] if keys is None else keys
+    root = read_task_file(tasks.path)
     if not root.has(name):
-        raise ConfigError(path, name, f"a [{name}] table (see tasks/default.toml)")
+        raise ConfigError(tasks.path, name, f"a [{name}] table (see wbc_push/tasks/default.toml)")
     sec = root.section(name)
     unknown = sorted(set(sec.keys()) - set(keys))
     if unknown:
-        raise ConfigError(path, f"{name}.{unknown[0]}", f"one of {list(keys)}")
+        raise ConfigError(sec.file_of(unknown[0]), f"{name}.{unknown[0]}", f"a known key, one of {sorted(keys)}")
     return sec
 
 
-def load_tasks(name_or_path: str = "default") -> TaskConfig:
-    """Load and validate `tasks/<name>.toml` (or a path to a task file)."""
-    path = resolve_data_file("tasks", name_or_path)
-    root = Section(path, read_task_table(path))
+def _wbc(root: Section) -> WbcConfig:
     w = root.section("wbc")
     solver = w.string("solver")
     if solver not in SOLVERS_NATIVE:
@@ -239,10 +325,10 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
 
         allowed = [*SOLVERS_NATIVE, *qpsolvers.available_solvers]
         if solver not in allowed:
-            raise ConfigError(path, "wbc.solver", f"one of {allowed}", solver)
+            raise ConfigError(w.file_of("solver"), "wbc.solver", f"one of {allowed}", solver)
     am = w.section("angular_momentum")
     reg = w.section("regularisation")
-    wbc = WbcConfig(
+    return WbcConfig(
         solver=solver,
         friction_coefficient=w.number("friction_coefficient", low=0.01, high=2.0),
         cop_margin=w.number("cop_margin_m", low=0.0, high=0.05),
@@ -260,46 +346,28 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         acceleration_weight=reg.number("acceleration_weight", low=0.0),
         wrench_weight=reg.array("wrench_weight", (6,)),
     )
-    s = root.section("sim")
-    noise = SensorNoise()
-    if s.has("noise"):
-        ns = s.section("noise")
-        noise = SensorNoise(**{k: ns.number(k, low=0.0, default=0.0) for k in vars(SensorNoise())})
-        unknown = set(ns.keys()) - set(vars(noise))
-        if unknown:
-            raise ConfigError(path, f"sim.noise.{sorted(unknown)[0]}", f"one of {sorted(vars(noise))}")
-    sim = SimConfig(timestep=s.number("timestep_s", low=1e-4, high=0.002),
-                    floor_friction=s.number("floor_friction", low=0.0, high=5.0), noise=noise)
-    t = root.section("trial")
-    f = root.section("fall")
-    trial = TrialConfig(
-        settle=t.number("settle_s", low=0.0),
-        recovery_window=t.number("recovery_window_s", low=0.0),
-        rest_velocity=t.number("rest_velocity_mps", low=0.0),
-        walk_rest=t.number("walk_rest_s", low=0.0),
-        bound_steps=int(t.number("bound_steps", low=1, high=20)),
-        fall_height_fraction=f.number("height_fraction", low=0.0, high=1.0),
-        fall_max_roll=f.number("max_roll_rad", low=0.0),
-        fall_max_pitch=f.number("max_pitch_rad", low=0.0),
-    )
+
+
+def _estimation(root: Section) -> EstimationConfig:
     e = root.section("estimation")
     kalman = e.section("kalman")
     covariances = {}
     for key in ("Q", "R"):
         cov = kalman.array(key, (3, 3))
         if not np.allclose(cov, cov.T) or np.min(np.linalg.eigvalsh(cov)) < -1e-12:
-            raise ConfigError(path, f"estimation.kalman.{key}", "a symmetric positive semi-definite 3x3 matrix",
-                              cov.tolist())
+            raise ConfigError(kalman.file_of(key), f"estimation.kalman.{key}",
+                              "a symmetric positive semi-definite 3x3 matrix", cov.tolist())
         covariances[key] = cov
     if np.min(np.linalg.eigvalsh(covariances["R"])) <= 0:
-        raise ConfigError(path, "estimation.kalman.R", "a positive definite 3x3 matrix", covariances["R"].tolist())
+        raise ConfigError(kalman.file_of("R"), "estimation.kalman.R", "a positive definite 3x3 matrix",
+                          covariances["R"].tolist())
     contact = e.section("contact")
     on = contact.number("on_fraction_of_weight", low=0.0, high=1.0)
     off = contact.number("off_fraction_of_weight", low=0.0, high=1.0)
     if not off < on:
-        raise ConfigError(path, "estimation.contact.off_fraction_of_weight",
+        raise ConfigError(contact.file_of("off_fraction_of_weight"), "estimation.contact.off_fraction_of_weight",
                           f"a number below on_fraction_of_weight ({on})", off)
-    estimation = EstimationConfig(
+    return EstimationConfig(
         process_cov=covariances["Q"], sensor_cov=covariances["R"],
         wrench_cutoff_hz=e.number("wrench_cutoff_hz", low=0.1, high=1000.0),
         wrench_damping=e.number("wrench_damping", low=0.0),
@@ -316,6 +384,9 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         slip_friction_time=e.number("slip_friction_time_s", low=1e-4, high=1.0),
         anchor_max_tilt=e.number("anchor_max_tilt_rad", low=0.0, high=1.0),
     )
+
+
+def _push_monitor(root: Section) -> PushMonitorConfig:
     pm = root.section("push_monitor")
     threshold = pm.number("threshold_m", low=1e-4, high=1.0)
     walking = pm.number("walking_threshold_m", low=1e-4, high=1.0)
@@ -325,13 +396,20 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
     for key, on, off in (("release_threshold_m", threshold, push_monitor.release_threshold),
                          ("walking_release_threshold_m", walking, push_monitor.walking_release_threshold)):
         if not off < on:
-            raise ConfigError(path, f"push_monitor.{key}", f"a number below its threshold ({on})", off)
+            raise ConfigError(pm.file_of(key), f"push_monitor.{key}", f"a number below its threshold ({on})", off)
+    return push_monitor
+
+
+def _regulator(root: Section) -> RegulatorConfig:
     rg = root.section("regulator")
-    regulator = RegulatorConfig(
+    return RegulatorConfig(
         inertia=rg.number("inertia_kgm2", low=1e-3), natural_frequency_hz=rg.number("natural_frequency_hz", low=0.01),
         damping_ratio=rg.number("damping_ratio", low=0.0), max_angle=rg.number("max_angle_rad", low=0.0, high=1.5),
         momentum_cutoff_hz=rg.number("momentum_cutoff_hz", low=0.1, high=1000.0),
         hold=rg.number("hold_s", low=0.0, high=60.0), release=rg.number("release_s", low=0.0, high=60.0))
+
+
+def _gait(root: Section) -> GaitConfig:
     gs = root.section("gait")
     gait = GaitConfig(
         step_length=gs.number("step_length_m", low=0.0, high=1.0),
@@ -345,6 +423,13 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         final_hold=gs.number("final_hold_s", low=0.0, high=20.0),
         landing_tolerance=gs.number("landing_tolerance_m", low=0.0, high=1.0),
     )
+    if not gait.final_hold < gait.final_double_support:
+        raise ConfigError(gs.file_of("final_hold_s"), "gait.final_hold_s",
+                          f"a number below final_double_support_s ({gait.final_double_support})", gait.final_hold)
+    return gait
+
+
+def _stepping(root: Section) -> SteppingConfig:
     st = root.section("stepping")
     stepping = SteppingConfig(
         step_time=st.number("step_time_s", low=0.1, high=5.0),
@@ -373,17 +458,77 @@ def load_tasks(name_or_path: str = "default") -> TaskConfig:
         recentre_after=st.number("recentre_after_s", low=0.0, high=10.0),
         recentre_time=st.number("recentre_time_constant_s", low=0.01, high=10.0),
         resume_max_width=st.number("resume_max_width_m", low=0.0, high=5.0),
+        resume_rest_velocity=st.number("resume_rest_velocity_mps", low=0.0, high=10.0),
     )
-    if not gait.final_hold < gait.final_double_support:
-        raise ConfigError(path, "gait.final_hold_s",
-                          f"a number below final_double_support_s ({gait.final_double_support})", gait.final_hold)
     if not stepping.min_width < stepping.max_width:
-        raise ConfigError(path, "stepping.max_width_m", f"a number above min_width_m ({stepping.min_width})",
-                          stepping.max_width)
+        raise ConfigError(st.file_of("max_width_m"), "stepping.max_width_m",
+                          f"a number above min_width_m ({stepping.min_width})", stepping.max_width)
     if not stepping.long_step_min_width <= stepping.min_width:
-        raise ConfigError(path, "stepping.long_step_min_width_m",
+        raise ConfigError(st.file_of("long_step_min_width_m"), "stepping.long_step_min_width_m",
                           f"a number at most min_width_m ({stepping.min_width})", stepping.long_step_min_width)
     if not stepping.wide_until < stepping.long_step_from:
-        raise ConfigError(path, "stepping.long_step_from_m", f"a number above wide_until_m ({stepping.wide_until})",
-                          stepping.long_step_from)
-    return TaskConfig(path, wbc, sim, trial, estimation, push_monitor, regulator, gait, stepping)
+        raise ConfigError(st.file_of("long_step_from_m"), "stepping.long_step_from_m",
+                          f"a number above wide_until_m ({stepping.wide_until})", stepping.long_step_from)
+    return stepping
+
+
+def _controller(root: Section) -> ControllerConfig:
+    return ControllerConfig(root.path, _wbc(root), _estimation(root), _push_monitor(root), _regulator(root),
+                            _gait(root), _stepping(root))
+
+
+def _sim(root: Section) -> SimConfig:
+    s = root.section("sim")
+    noise = SensorNoise()
+    if s.has("noise"):
+        ns = s.section("noise")
+        noise = SensorNoise(**{k: ns.number(k, low=0.0, default=0.0) for k in vars(SensorNoise())})
+    return SimConfig(timestep=s.number("timestep_s", low=1e-4, high=0.002),
+                     floor_friction=s.number("floor_friction", low=0.0, high=5.0), noise=noise)
+
+
+def _trial_settings(root: Section) -> dict[str, float | int]:
+    t = root.section("trial")
+    return dict(settle=t.number("settle_s", low=0.0), recovery_window=t.number("recovery_window_s", low=0.0),
+                rest_velocity=t.number("rest_velocity_mps", low=0.0), walk_rest=t.number("walk_rest_s", low=0.0),
+                bound_steps=int(t.number("bound_steps", low=1, high=20)))
+
+
+def _fall_settings(root: Section) -> dict[str, float]:
+    f = root.section("fall")
+    return dict(fall_height_fraction=f.number("height_fraction", low=0.0, high=1.0),
+                fall_max_roll=f.number("max_roll_rad", low=0.0), fall_max_pitch=f.number("max_pitch_rad", low=0.0))
+
+
+def load_controller_config(name_or_path: str = "default") -> ControllerConfig:
+    """Load and validate the controller's tables of a task file (a shipped name, or a path).
+
+    The file needs only `[wbc]`, `[estimation]`, `[push_monitor]`, `[regulator]`, `[gait]` and `[stepping]`
+    (a deployment's file); `[sim]`, `[trial]` and `[fall]`, where present, are validated all the same."""
+    root = read_task_file(resolve_data_file("tasks", name_or_path))
+    controller = _controller(root)
+    if root.has("sim"):
+        _sim(root)
+    if root.has("trial"):
+        _trial_settings(root)
+    if root.has("fall"):
+        _fall_settings(root)
+    check_known_keys(root, EXPERIMENT_TABLES)
+    return controller
+
+
+def load_tasks(name_or_path: str = "default") -> TaskConfig:
+    """Load and validate an experiment's task file (a shipped name such as "default", or a path): the
+    controller's tables, and `[sim]`, `[trial]` and `[fall]`, which it must have."""
+    path = resolve_data_file("tasks", name_or_path)
+    root = read_task_file(path)
+    controller = _controller(root)
+    for name in EXPERIMENT_SECTIONS:
+        if not root.has(name):
+            raise ConfigError(path, name, f"a [{name}] table: an experiment's task file needs "
+                              f"{', '.join(f'[{n}]' for n in EXPERIMENT_SECTIONS)} (a file with only the "
+                              "controller's tables loads with load_controller_config)")
+    sim = _sim(root)
+    trial = TrialConfig(**_trial_settings(root), **_fall_settings(root))
+    check_known_keys(root, EXPERIMENT_TABLES)
+    return TaskConfig(path, controller, sim, trial)

@@ -28,11 +28,9 @@ from wbc_push.config import ConfigError, Section
 from wbc_push.robot import RobotSpec, load_robot
 from wbc_push.sim.simulation import Simulation
 from wbc_push.sim.trial import PushRequest, TrialResult, TrialSpec, run_trial, support_polygon
-from wbc_push.taskfile import TaskConfig, load_tasks, task_table
+from wbc_push.taskfile import EXPERIMENT_TABLES, TaskConfig, load_tasks, task_table
 
-DEMO_KEYS = ("dv_mps", "directions_deg", "push_duration_s", "push_body", "video_fps", "video_width",
-             "video_height", "camera_distance_m", "camera_elevation_deg", "camera_azimuth_offset_deg",
-             "walk_steps", "walk_dv_mps", "walk_push_in_single_support")
+DEMO_KEYS = EXPERIMENT_TABLES["demo"]      # the [demo] table's keys
 WALK_PUSHES = {"back": 0.0, "front": 180.0}     # pushed from behind: toward +x; from the front: toward −x
 
 ARROW_RGBA = np.array([0.9, 0.1, 0.1, 1.0], dtype=np.float32)   # the push, drawn while it acts

@@ -32,11 +32,10 @@ from wbc_push.analysis.plots import DPI, Log
 from wbc_push.config import ConfigError, Section
 from wbc_push.sim.metrics import angular_momentum_decay
 from wbc_push.sim.trial import PushRequest, TrialSpec, run_trial
-from wbc_push.taskfile import TaskConfig, load_tasks, task_table
+from wbc_push.taskfile import EXPERIMENT_TABLES, TaskConfig, load_tasks, task_table
 
-REPRODUCE_KEYS = ("paper_force_n", "paper_duration_s", "paper_mass_kg", "scales", "steps", "push_body",
-                  "push_in_single_support", "paper")
-PAPER_KEYS = ("am_decay_s", "back_extension_m", "front_stop_m", "back_stop_m", "back_stop_past_reference_m")
+REPRODUCE_KEYS = EXPERIMENT_TABLES["reproduce"]       # the [reproduce] table's keys
+PAPER_KEYS = EXPERIMENT_TABLES["reproduce.paper"]     # and its [reproduce.paper] table's
 SIDES = {"front": 180.0, "back": 0.0}    # pushed from the front: toward −x; from the back: toward +x
 VARIANTS = ("full", "no-regulator")
 COLOURS = {"full": "tab:blue", "no-regulator": "tab:orange"}
