@@ -43,7 +43,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import placo
+
+from wbc_push.extras import MissingExtraError, require
+
+try:
+    placo = require("placo", "benchmarks/tick.py (PlaCo's DynamicsSolver as the peer)")
+except MissingExtraError as exc:
+    raise SystemExit(str(exc)) from None
 
 from wbc_push.controller import STAGES, PushRecoveryController
 from wbc_push.estimation import yaw_rotation

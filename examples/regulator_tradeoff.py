@@ -31,6 +31,7 @@ from typing import Any
 from push_evaluation import relative_change  # examples/, beside this script
 
 from wbc_push.config import ConfigError
+from wbc_push.extras import MissingExtraError, require
 from wbc_push.robot import load_robot
 from wbc_push.sim.trial import PushRequest, TrialSpec, run_trial
 from wbc_push.taskfile import TaskConfig, load_tasks
@@ -100,8 +101,7 @@ def mm(x: float | None) -> str:
 
 
 def plot(rows: Sequence[dict[str, Any]], path: str, target: float = TARGET_CHANGE) -> None:
-    import matplotlib
-
+    matplotlib = require("matplotlib", "--plot")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -154,6 +154,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         load_tasks(args.tasks)
     except ConfigError as exc:
         parser.error(str(exc))
+    if args.plot:   # before the trials, not after them
+        try:
+            require("matplotlib", "--plot")
+        except MissingExtraError as exc:
+            parser.error(str(exc))
     if args.dv <= 0.0:
         parser.error(f"--dv must be > 0, got {args.dv}")
     if any(w < 0.0 for w in args.weights):

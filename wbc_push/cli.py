@@ -18,6 +18,7 @@ from pathlib import Path
 from wbc_push.config import ConfigError
 from wbc_push.controller import VARIANTS
 from wbc_push.envelope import EXECUTORS
+from wbc_push.extras import MissingExtraError
 from wbc_push.sim.trial import GAITS, PushRequest, TrialResult, TrialSpec, run_trial
 
 
@@ -285,6 +286,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.func(args)
     except ConfigError as exc:
+        print(f"wbc-push: {exc}", file=sys.stderr)
+        return 2
+    except MissingExtraError as exc:
         print(f"wbc-push: {exc}", file=sys.stderr)
         return 2
     except ValueError as exc:

@@ -23,6 +23,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
+from wbc_push.extras import missing_extra
+
 if TYPE_CHECKING:
     from wbc_push.sim.trial import TrialRun
 
@@ -424,8 +426,8 @@ def cell_executor(kind: str, workers: int, scheduler: str | None = None) -> Iter
         raise ValueError(f"unknown executor '{kind}'; expected one of {list(EXECUTORS)}")
     try:
         from distributed import Client, LocalCluster
-    except ImportError as exc:
-        raise ValueError("--executor dask needs Dask distributed: pip install -e '.[distributed]'") from exc
+    except ModuleNotFoundError as exc:
+        raise missing_extra(exc, "--executor dask") from exc
     logging.getLogger("distributed").setLevel(max(level, logging.WARNING))   # its start/stop chatter
     with contextlib.ExitStack() as stack:
         if scheduler is None:

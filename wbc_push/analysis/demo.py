@@ -19,9 +19,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import imageio.v3 as iio
 import mujoco
 import numpy as np
+
+from wbc_push.extras import missing_extra
+
+try:
+    import imageio.v3 as iio
+except ModuleNotFoundError as exc:
+    raise missing_extra(exc, "wbc_push.analysis.demo (the demo's GIF)") from exc
 
 from wbc_push.analysis.plots import PushPlot, RegulatorRun, plot_overview, plot_push, plot_regulator_effect
 from wbc_push.config import ConfigError, Section

@@ -10,9 +10,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
+
+from wbc_push.extras import missing_extra
+
+try:
+    from matplotlib.axes import Axes
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+except ModuleNotFoundError as exc:
+    raise missing_extra(exc, "wbc_push.analysis.plots (the figures)") from exc
 
 Log = dict[str, np.ndarray]
 
