@@ -43,7 +43,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import placo
+
+from wbc_push.extras import MissingExtraError, require
+
+try:
+    placo = require("placo", "benchmarks/tick.py (PlaCo's DynamicsSolver as the peer)")
+except MissingExtraError as exc:
+    raise SystemExit(str(exc)) from None
 
 from wbc_push.controller import STAGES, PushRecoveryController
 from wbc_push.estimation import yaw_rotation
@@ -108,7 +114,7 @@ def timed_tick(sim: Simulation, ctrl: PushRecoveryController) -> float:
 def measure_controller(robot: RobotSpec, tasks: TaskConfig, ticks: int, warmup: int) -> Timing:
     """Closed loop with MuJoCo; time `PushRecoveryController.step` only."""
     sim = Simulation(robot, tasks.sim)
-    ctrl = PushRecoveryController(robot, tasks, sim.control_period)
+    ctrl = PushRecoveryController(robot, tasks.controller, sim.control_period)
     timing = Timing()
     for i in range(warmup + ticks):
         dt = timed_tick(sim, ctrl)
@@ -132,7 +138,7 @@ def measure_walking_stages(robot: RobotSpec, tasks: TaskConfig, ticks: int, step
     """Closed loop, walking `steps` steps with the task file's gait after the trial's settle time; per-stage
     times (`controller.STAGES`) of the ticks in single support, up to `ticks` of them."""
     sim = Simulation(robot, tasks.sim)
-    ctrl = PushRecoveryController(robot, tasks, sim.control_period)
+    ctrl = PushRecoveryController(robot, tasks.controller, sim.control_period)
     timing = Timing()
     g = tasks.gait
     walk_time = (g.initial_hold + g.initial_double_support + (steps + 1) * (g.single_support + g.double_support)

@@ -31,6 +31,7 @@ from typing import Any
 from push_evaluation import relative_change  # examples/, beside this script
 
 from wbc_push.config import ConfigError
+from wbc_push.extras import MissingExtraError, require
 from wbc_push.robot import load_robot
 from wbc_push.sim.trial import PushRequest, TrialSpec, run_trial
 from wbc_push.taskfile import TaskConfig, load_tasks
@@ -57,10 +58,10 @@ class Setting:
 def apply_setting(tasks: TaskConfig, setting: Setting) -> TaskConfig:
     """The task configuration with the setting's regulator weight and natural frequency."""
     if setting.weight is not None:
-        tasks = dataclasses.replace(tasks, wbc=dataclasses.replace(tasks.wbc, angular_momentum_weight=setting.weight))
+        tasks = tasks.with_controller(wbc=dataclasses.replace(tasks.wbc, angular_momentum_weight=setting.weight))
     if setting.frequency_hz is not None:
-        tasks = dataclasses.replace(
-            tasks, regulator=dataclasses.replace(tasks.regulator, natural_frequency_hz=setting.frequency_hz))
+        tasks = tasks.with_controller(
+            regulator=dataclasses.replace(tasks.regulator, natural_frequency_hz=setting.frequency_hz))
     return tasks
 
 
@@ -100,8 +101,7 @@ def mm(x: float | None) -> str:
 
 
 def plot(rows: Sequence[dict[str, Any]], path: str, target: float = TARGET_CHANGE) -> None:
-    import matplotlib
-
+    matplotlib = require("matplotlib", "--plot")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -154,6 +154,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         load_tasks(args.tasks)
     except ConfigError as exc:
         parser.error(str(exc))
+    if args.plot:   # before the trials, not after them
+        try:
+            require("matplotlib", "--plot")
+        except MissingExtraError as exc:
+            parser.error(str(exc))
     if args.dv <= 0.0:
         parser.error(f"--dv must be > 0, got {args.dv}")
     if any(w < 0.0 for w in args.weights):

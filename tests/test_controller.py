@@ -32,7 +32,7 @@ def test_short_closed_loop_stand(g1, tasks):
 
 def test_estimator_tracks_truth_while_standing(g1, tasks):
     sim = Simulation(g1, tasks.sim)
-    ctrl = PushRecoveryController(g1, tasks, sim.control_period)
+    ctrl = PushRecoveryController(g1, tasks.controller, sim.control_period)
     errors = []
     while sim.time < 1.0:
         cmd = ctrl.step(sim.read_state())
@@ -45,7 +45,7 @@ def test_estimator_tracks_truth_while_standing(g1, tasks):
 
 def test_nan_and_stale_input_give_safe_commands_and_are_counted(g1, tasks):
     sim = Simulation(g1, tasks.sim)
-    ctrl = PushRecoveryController(g1, tasks, sim.control_period)
+    ctrl = PushRecoveryController(g1, tasks.controller, sim.control_period)
     for _ in range(5):
         sim.apply(ctrl.step(sim.read_state()))
         sim.step()
@@ -71,7 +71,7 @@ def test_nan_and_stale_input_give_safe_commands_and_are_counted(g1, tasks):
 def test_failed_qp_gives_safe_command_within_limits(g1, tasks):
     impossible = dataclasses.replace(tasks.wbc, min_normal_force=1000.0, torque_limit_scale=0.1)
     sim = Simulation(g1, tasks.sim)
-    ctrl = PushRecoveryController(g1, dataclasses.replace(tasks, wbc=impossible), sim.control_period)
+    ctrl = PushRecoveryController(g1, tasks.with_controller(wbc=impossible).controller, sim.control_period)
     cmd = ctrl.step(sim.read_state())
     assert cmd.safe_fallback
     assert ctrl.stats.qp_failures == 1
@@ -131,7 +131,7 @@ def test_a_long_stance_lowers_the_cog_so_the_legs_keep_their_standing_length(g1)
 
 def test_an_exception_inside_a_tick_gives_the_safe_command_and_is_counted(g1, tasks, monkeypatch):
     sim = Simulation(g1, tasks.sim)
-    ctrl = PushRecoveryController(g1, tasks, sim.control_period)
+    ctrl = PushRecoveryController(g1, tasks.controller, sim.control_period)
     for _ in range(5):
         sim.apply(ctrl.step(sim.read_state()))
         sim.step()
@@ -154,7 +154,7 @@ def test_support_of_a_planned_stance_foot_not_yet_felt_comes_from_the_kinematics
     """Walking, the pattern can plan a stance on a foot the estimator does not feel on the ground yet (no
     anchor): the capture test's support is then taken where the leg kinematics put that sole."""
     sim = Simulation(g1, tasks.sim)
-    ctrl = PushRecoveryController(g1, tasks, sim.control_period)
+    ctrl = PushRecoveryController(g1, tasks.controller, sim.control_period)
     for _ in range(20):
         sim.apply(ctrl.step(sim.read_state()))
         sim.step()

@@ -201,7 +201,7 @@ def _standing_closed_loop(g1, tasks, seconds: float = 0.6):
     from wbc_push.sim.simulation import Simulation
 
     sim = Simulation(g1, tasks.sim)
-    ctrl = PushRecoveryController(g1, tasks, sim.control_period)
+    ctrl = PushRecoveryController(g1, tasks.controller, sim.control_period)
     while sim.time < seconds:
         sim.apply(ctrl.step(sim.read_state()))
         sim.step()

@@ -60,7 +60,7 @@ def test_world_actuators_run_the_motor_law(g1, tasks):
 
 def _settled_sim(g1, tasks, seconds: float = 0.6) -> Simulation:
     sim = Simulation(g1, tasks.sim, ankle_ft=True)
-    ctrl = PushRecoveryController(g1, tasks, sim.control_period)
+    ctrl = PushRecoveryController(g1, tasks.controller, sim.control_period)
     while sim.time < seconds:
         sim.apply(ctrl.step(sim.read_state()))
         sim.step()

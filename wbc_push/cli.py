@@ -17,6 +17,7 @@ from pathlib import Path
 
 from wbc_push.config import ConfigError
 from wbc_push.envelope import EXECUTORS
+from wbc_push.extras import MissingExtraError
 from wbc_push.sim.trial import GAITS, PushRequest, TrialResult, TrialSpec, run_trial
 from wbc_push.variants import VARIANTS
 
@@ -37,8 +38,8 @@ def _print(payload: dict, as_json: bool, title: str) -> None:
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", default="g1", help="robot file: name under robots/ or a path (default g1)")
-    p.add_argument("--tasks", default="default", help="task file: name under tasks/ or a path")
+    p.add_argument("--robot", default="g1", help="robot file: a shipped name or a path (default g1)")
+    p.add_argument("--tasks", default="default", help="task file: a shipped name or a path")
     p.add_argument("--variant", default="full", choices=VARIANTS, help="controller variant")
     p.add_argument("--rate", type=float, default=None, help="control rate in Hz (default: the robot file's)")
     p.add_argument("--noise", action="store_true", help="add the task file's [sim.noise] to every sensor reading")
@@ -146,7 +147,7 @@ def cmd_envelope(args: argparse.Namespace) -> int:
     robot, tasks = load_robot(args.robot), load_tasks(args.tasks)
     if args.gait == "walk":
         for v in variants:
-            if not hasattr(make_controller(v, robot, tasks), "walk"):
+            if not hasattr(make_controller(v, robot, tasks.controller), "walk"):
                 raise ValueError(f"variant '{v}' cannot walk; leave it out of --variants for --gait walk")
     cells = make_cells(variants, args.gait, args.directions, phases)
     seeds = tuple(range(args.seeds)) if args.noise else (0,)
@@ -238,7 +239,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(func=cmd_demo)
 
     reproduce = sub.add_parser("reproduce", help="the paper's walking push experiments (§III), with a report")
-    reproduce.add_argument("--robot", default="g1", help="robot file: name under robots/ or a path (default g1)")
+    reproduce.add_argument("--robot", default="g1", help="robot file: a shipped name or a path (default g1)")
     reproduce.add_argument("--tasks", default="paper", help="task file (default paper: the paper's slow walk)")
     reproduce.add_argument("--out", default="out/reproduce", help="output folder (default out/reproduce)")
     reproduce.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
@@ -246,8 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.set_defaults(func=cmd_reproduce)
 
     envelope = sub.add_parser("envelope", help="push envelopes: largest recovered ΔV per variant, phase, direction")
-    envelope.add_argument("--robot", default="g1", help="robot file: name under robots/ or a path (default g1)")
-    envelope.add_argument("--tasks", default="default", help="task file: name under tasks/ or a path")
+    envelope.add_argument("--robot", default="g1", help="robot file: a shipped name or a path (default g1)")
+    envelope.add_argument("--tasks", default="default", help="task file: a shipped name or a path")
     envelope.add_argument("--gait", default="stand", choices=GAITS)
     envelope.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated controller variants")
     envelope.add_argument("--directions", type=int, default=8,
@@ -285,6 +286,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.func(args)
     except ConfigError as exc:
+        print(f"wbc-push: {exc}", file=sys.stderr)
+        return 2
+    except MissingExtraError as exc:
         print(f"wbc-push: {exc}", file=sys.stderr)
         return 2
     except ValueError as exc:

@@ -180,7 +180,7 @@ class TrialRun:
         self.keep_log, self.on_tick = keep_log, on_tick
         self.metrics, self.stop_when_decided = metrics, stop_when_decided
         self.sim = sim = Simulation(robot, tasks.sim, spec.control_rate_hz, seed=spec.seed, noise=spec.noise)
-        self.controller = make_controller(spec.variant, robot, tasks, sim.control_period)
+        self.controller = make_controller(spec.variant, robot, tasks.controller, sim.control_period)
         self.walking = spec.gait == "walk"
         g = tasks.gait
         if self.walking:
