@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 
 import mujoco
@@ -10,6 +11,7 @@ import pinocchio as pin
 import pytest
 
 from wbc_push.controller import PushRecoveryController
+from wbc_push.robot import standing_configuration
 from wbc_push.sim.simulation import Simulation, motor_torque
 from wbc_push.types import JointCommand, PushSpec
 
@@ -159,3 +161,46 @@ def test_noise_only_when_asked(g1, tasks):
     a, b = noisy.read_state(), noisy.read_state()
     assert not np.array_equal(a.dq, b.dq)
     assert np.std(a.dq - clean.read_state().dq) == pytest.approx(tasks.sim.noise.joint_velocity, rel=0.5)
+
+
+# --- the start pose: any heading, any place ------------------------------------------------------
+def _yaw_deg(quat_wxyz) -> float:
+    w, x, y, z = (float(c) for c in quat_wxyz)
+    return math.degrees(math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def test_a_zero_start_pose_is_todays_initial_configuration(g1, tasks):
+    # what `reset` set before start poses existed: the standing configuration, pinocchio's base quaternion
+    # reordered for MuJoCo
+    q = standing_configuration(g1)
+    for sim in (Simulation(g1, tasks.sim), Simulation(g1, tasks.sim, yaw_deg=0.0, position=(0.0, 0.0))):
+        expected = np.zeros(sim.model.nq)
+        expected[0:3] = q[0:3]
+        expected[3:7] = [q[6], q[3], q[4], q[5]]
+        expected[sim.index.qpos_adr] = q[7:]
+        assert sim.data.qpos.tobytes() == expected.tobytes()
+
+
+@pytest.mark.parametrize(("yaw", "position"), [(60.0, (1.5, -2.0)), (-135.0, (-3.0, 0.7))])
+def test_a_yawed_start_turns_and_moves_the_whole_robot_feet_flat(g1, tasks, yaw, position):
+    level = Simulation(g1, tasks.sim)
+    sim = Simulation(g1, tasks.sim, yaw_deg=yaw, position=position)
+    base = sim.index.base_body
+    assert _yaw_deg(sim.data.xquat[base]) == pytest.approx(yaw, abs=1e-9)
+    assert sim.pelvis_roll_pitch() == pytest.approx(level.pelvis_roll_pitch(), abs=1e-12)
+    assert sim.pelvis_position() == pytest.approx([*position, level.pelvis_position()[2]], abs=1e-12)
+    # the IMU reads the yaw: its orientation in the world is the level robot's turned about z
+    turned = np.zeros(4)
+    mujoco.mju_mulQuat(turned, sim.start.quaternion(), level.read_state().imu_quat)
+    assert sim.read_state().imu_quat == pytest.approx(turned, abs=1e-12)
+    # every sole where the level robot's is, turned about the base and moved: flat, on the floor
+    R = sim.start.rotation()
+    soles = sim.foot_positions()
+    assert soles[:, :2] == pytest.approx(level.foot_positions()[:, :2] @ R.T + np.array(position), abs=1e-12)
+    assert soles[:, 2] == pytest.approx([0.0, 0.0], abs=1e-12)
+    for body in sim.index.foot_bodies:
+        assert sim.data.xmat[body].reshape(3, 3)[2, 2] == pytest.approx(1.0, abs=1e-9)
+    # held in the standing posture, both feet are on the floor
+    for _ in range(5):
+        sim.step()
+    assert sim.feet_on_floor() == set(sim.index.foot_bodies)

@@ -1,7 +1,8 @@
 """Closed-loop MuJoCo simulation of one robot: motor law, sensors, pushes, ground truth for evaluation.
 
 The controller sees only `read_state()` (what the real robot reports). Everything under "truth" is for
-tests, logs and the fall test, never for the controller.
+tests, logs and the fall test, never for the controller. The robot may start at any heading and horizontal
+position (`StartPose`); truth is always in the world frame.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import mujoco
 import numpy as np
 
 from wbc_push.robot import RobotSpec, standing_configuration
+from wbc_push.sim.pose import StartPose
 from wbc_push.sim.world import build_world
 from wbc_push.taskfile import SensorNoise, SimConfig, TrialConfig
 from wbc_push.types import JointCommand, PushSpec, RobotState
@@ -24,11 +26,19 @@ def motor_torque(cmd: JointCommand, q: np.ndarray, dq: np.ndarray, effort: np.nd
 
 
 class Simulation:
-    """A robot in MuJoCo, stepped one control period at a time under a `JointCommand`."""
+    """A robot in MuJoCo, stepped one control period at a time under a `JointCommand`.
+
+    `yaw_deg` and `position` place the robot: after every `reset` its base is turned by `yaw_deg` about world
+    z and moved to `position` (x, y) horizontally, the soles flat on the floor as at the origin. Its sensors
+    then read what a robot standing there would: the IMU's orientation includes the yaw.
+    """
 
     def __init__(self, robot: RobotSpec, sim: SimConfig, control_rate_hz: float | None = None,
-                 ankle_ft: bool | None = None, seed: int = 0, noise: bool = False) -> None:
+                 ankle_ft: bool | None = None, seed: int = 0, noise: bool = False, yaw_deg: float = 0.0,
+                 position: tuple[float, float] = (0.0, 0.0)) -> None:
         self.robot = robot
+        x, y = position
+        self.start = StartPose(float(yaw_deg), float(x), float(y))
         self.noise = sim.noise if noise else SensorNoise()  # the task file's profile, when asked for
         self.rng = np.random.default_rng(seed)
         self.has_ft = robot.has_ankle_ft if ankle_ft is None else ankle_ft
@@ -64,7 +74,7 @@ class Simulation:
 
     # --- set-up --------------------------------------------------------------------------------
     def reset(self, q_joints: np.ndarray | None = None) -> None:
-        """Standing posture, soles on the floor, at rest; commands hold that posture."""
+        """Standing posture, soles on the floor, at rest, at the start pose; commands hold that posture."""
         mujoco.mj_resetData(self.model, self.data)
         self._steps = 0             # physics steps since reset: keys the per-step caches below
         self._subtree_step = -1
@@ -76,12 +86,28 @@ class Simulation:
         self.data.qpos[0:3] = q[0:3]
         self.data.qpos[3:7] = [q[6], q[3], q[4], q[5]]  # pinocchio (x,y,z,w) -> MuJoCo (w,x,y,z)
         self.data.qpos[self.index.qpos_adr] = q[7:]
+        self._place_base()
         mujoco.mj_forward(self.model, self.data)
         n = self.robot.n_joints
         self.apply(JointCommand(q[7:].copy(), np.zeros(n), np.zeros(n), self.robot.kp, self.robot.kd))
         self.nominal_pelvis_height = float(q[2])
 
+    def _place_base(self) -> None:
+        """Turn the free joint's base pose about world z by the start yaw and move it by the start position
+        (the whole robot turns and moves rigidly: the soles stay flat on the floor). At the zero pose nothing
+        is touched, so the configuration is the one at the origin bit for bit."""
+        start, qpos = self.start, self.data.qpos
+        if start.rotated:
+            turned = np.zeros(4)
+            mujoco.mju_mulQuat(turned, start.quaternion(), qpos[3:7].copy())
+            qpos[3:7] = turned
+            qpos[0:2] = start.rotation() @ qpos[0:2]
+        if start.moved:
+            qpos[0] += start.x
+            qpos[1] += start.y
+
     def add_push(self, push: PushSpec) -> None:
+        """Apply `push` (its force is in the world frame) while it lasts."""
         self._push_body[push.body] = self.model.body(push.body).id
         self.pushes.append(push)
 
