@@ -1,13 +1,20 @@
-"""Trials: the recovery verdict's window, lean trials, and finishing forked copies of a run (envelopes)."""
+"""Trials: the recovery verdict's window, lean trials, finishing forked copies of a run (envelopes), and trials
+at any start heading and position."""
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 
+import numpy as np
 import pytest
 
-from wbc_push.sim.trial import PushRequest, TrialRun, TrialSpec, run_trial
+from wbc_push.sim.metrics import travel
+from wbc_push.sim.pose import StartPose
+from wbc_push.sim.simulation import Simulation
+from wbc_push.sim.trial import PushRequest, TrialLog, TrialRun, TrialSpec, push_bounds, run_trial
+from wbc_push.types import PushSpec
 
 
 @pytest.fixture(scope="module")
@@ -93,3 +100,92 @@ def test_a_walking_trial_past_its_capture_step_budget_is_decided_at_once(g1, sho
     run.tick()
     assert run.verdict is False and run.done and not run.fell
     assert run.sim.time < run.window_end - 0.5
+
+
+# --- the start pose: pushes, log and metrics in the start heading frame --------------------------
+def test_push_directions_are_relative_to_the_start_heading(g1):
+    push = PushRequest("pelvis", 0.0, 0.2, 0.1)
+    magnitude = 0.2 * g1.total_mass / 0.1
+    assert push.push_spec(g1.total_mass, 1.0, yaw_deg=90.0).force == pytest.approx([0.0, magnitude, 0.0], abs=1e-9)
+    left = dataclasses.replace(push, direction_deg=90.0)      # toward the robot's left: world −x at yaw 90°
+    assert left.push_spec(g1.total_mass, 1.0, yaw_deg=90.0).force == pytest.approx([-magnitude, 0.0, 0.0], abs=1e-9)
+    for direction in (0.0, 45.0, 90.0, 200.0, -30.0):   # at yaw 0: the world push of before, bit for bit
+        request = dataclasses.replace(push, direction_deg=direction)
+        before = PushSpec.from_delta_v("pelvis", direction, 0.2, g1.total_mass, 1.0, 0.1)
+        assert request.push_spec(g1.total_mass, 1.0).force.tobytes() == before.force.tobytes()
+
+
+def test_a_trial_at_a_yawed_start_pushes_along_its_heading(g1, short_window):
+    run = TrialRun(TrialSpec(push=PushRequest("pelvis", 0.0, 0.2, 0.1), yaw_deg=90.0, start_position=(2.0, 1.0)),
+                   g1, short_window)
+    assert run.sim.pelvis_position()[:2] == pytest.approx([2.0, 1.0], abs=1e-12)
+    (push,) = run.sim.pushes
+    assert push.force[0] == pytest.approx(0.0, abs=1e-9) and push.force[1] > 0.0
+
+
+def test_travel_is_measured_along_the_start_heading():
+    start = np.array([1.0, 2.0, 0.75])
+    heading = math.radians(30.0)
+    forward, left = np.array([math.cos(heading), math.sin(heading)]), np.array([-math.sin(heading), math.cos(heading)])
+    end = start.copy()
+    end[:2] += 0.5 * forward + 0.05 * left      # half a metre ahead, 5 cm to the left of the initial heading
+    moved = travel(start, end, yaw_deg=30.0)
+    assert moved["distance_m"] == pytest.approx(0.5, abs=1e-12)
+    assert moved["travel_heading_deg"] == pytest.approx(math.degrees(math.atan2(0.05, 0.5)), abs=1e-9)
+    assert travel(start, end, yaw_deg=0.0)["distance_m"] == end[0] - start[0]     # at yaw 0: along world x
+
+
+def test_the_log_is_in_the_start_heading_frame():
+    start = StartPose(90.0, 1.0, -2.0)      # facing world +y, from (1, −2)
+    log = TrialLog(start)
+    n = 3
+    rng = np.random.default_rng(0)
+    raw = {k: [rng.normal(size=(2,) if k in ("zmp_true", "zmp_est", "zmp_measured", "cmp", "cog_moment",
+                                             "regulator_angle", "zmp_reference") else (2, 3) if k == "feet" else (3,))
+               for _ in range(n)] for k in TrialLog.FIELDS}
+    raw["push_direction_deg"] = [100.0, -170.0, float("nan")]
+    log.columns = {k: list(v) for k, v in raw.items()}
+    out = log.arrays()
+    # truth's points: from the start, turned (world (x, y) -> heading (y − y0, −(x − x0)) at yaw 90°)
+    com = np.asarray(raw["com_true"])
+    assert out["com_true"] == pytest.approx(np.c_[com[:, 1] + 2.0, -(com[:, 0] - 1.0), com[:, 2]], abs=1e-12)
+    feet = np.asarray(raw["feet"])
+    assert out["feet"][..., 0] == pytest.approx(feet[..., 1] + 2.0, abs=1e-12)
+    # the controller's points start at the start already: only turned; vectors only turned
+    for key in ("com_est", "zmp_measured", "am_true", "com_vel_true", "cog_moment"):
+        v = np.asarray(raw[key])
+        assert out[key][:, :2] == pytest.approx(np.c_[v[:, 1], -v[:, 0]], abs=1e-12), key
+    assert out["push_direction_deg"][:2] == pytest.approx([10.0, 100.0], abs=1e-9)
+    assert np.isnan(out["push_direction_deg"][2])
+    # the zero pose: the recorded numbers, unchanged
+    level = TrialLog()
+    level.columns = {k: list(v) for k, v in raw.items()}
+    for key, values in level.arrays().items():
+        assert values.tobytes() == np.asarray(raw[key]).tobytes(), key
+
+
+def test_the_pd_baseline_at_a_yawed_start_moves_as_it_does_at_yaw_0(g1, tasks):
+    # The joint PD alone does not stand for long on the G1 (it tips over at ~1.4 s at any yaw): the same motion,
+    # in the start heading frame, wherever and however it starts. The trajectories differ by ~0.1 mm: the sole
+    # spheres touch the floor at a distance of ±1e-16 m, and which side of 0 a start's rounding lands on decides
+    # whether the first physics step has the contacts.
+    level = run_trial(TrialSpec(variant="pd", duration=2.0), g1, tasks, keep_log=True)
+    assert level.fell and level.fall_time > 1.0
+    for yaw, position in ((60.0, (1.5, -2.0)), (-135.0, (-3.0, 0.7))):
+        turned = run_trial(TrialSpec(variant="pd", duration=2.0, yaw_deg=yaw, start_position=position), g1, tasks,
+                           keep_log=True)
+        assert turned.fall_time == pytest.approx(level.fall_time, abs=0.011)
+        up = int(np.searchsorted(level.log["t"], 1.0))      # the ticks up to 1 s (both runs have them)
+        for key in ("com_true", "pelvis", "feet"):
+            assert turned.log[key][:up] == pytest.approx(level.log[key][:up], abs=1e-3), key
+        assert turned.max_pelvis_drift_m == pytest.approx(level.max_pelvis_drift_m, abs=5e-3)
+
+
+def test_push_bounds_are_along_the_push_relative_to_the_heading(g1, tasks):
+    sims = [Simulation(g1, tasks.sim), Simulation(g1, tasks.sim, yaw_deg=-135.0, position=(0.4, 3.0))]
+    for sim in sims:
+        for _ in range(5):      # held in the standing posture: the soles on the floor
+            sim.step()
+    for direction in (0.0, 90.0, 225.0):
+        level, turned = (push_bounds(sim, direction, g1, 3) for sim in sims)
+        assert turned["bound_dv0_mps"] == pytest.approx(level["bound_dv0_mps"], abs=1e-3), direction

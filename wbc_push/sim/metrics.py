@@ -1,6 +1,8 @@
 """Trial metrics computed from a per-tick log (simulator truth beside the controller's estimates).
 
-These are evaluation quantities: they read ground truth and never feed the controller.
+These are evaluation quantities: they read ground truth and never feed the controller. A trial's log is in
+the start heading frame (`wbc_push.sim.trial.TrialLog`), so directions here are relative to the robot's
+initial heading.
 """
 
 from __future__ import annotations
@@ -8,6 +10,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from wbc_push.sim.pose import StartPose
 
 
 def _rms(error: np.ndarray) -> float | None:
@@ -64,3 +68,11 @@ def zmp_peak_to_peak(log: dict[str, np.ndarray], push_end: float, direction_deg:
     along = log["zmp_true"][after] @ u
     along = along[np.isfinite(along)]
     return float(along.max() - along.min()) if along.size else None
+
+
+def travel(start: np.ndarray, end: np.ndarray, yaw_deg: float = 0.0) -> dict[str, float]:
+    """Where a point (the pelvis) went from `start` to `end` (world), for a robot that started at heading
+    `yaw_deg`: `distance_m` along that heading (forward positive) and `travel_heading_deg`, the direction of
+    the displacement relative to it (0 = straight ahead, positive toward the robot's initial left)."""
+    moved = StartPose(yaw_deg).to_heading_vectors(np.asarray(end, dtype=float)[:2] - np.asarray(start, dtype=float)[:2])
+    return {"distance_m": float(moved[0]), "travel_heading_deg": math.degrees(math.atan2(moved[1], moved[0]))}

@@ -3,6 +3,10 @@
 Fell: pelvis below 60 % of its nominal height, |roll| > 0.8 rad or |pitch| > 1.0 rad, or any body but the
 feet on the floor. Recovered: judged when the recovery window after the push ends (see `TrialRun`): not
 fallen, and at rest (standing: horizontal COG speed under the rest threshold) or walking again (walking).
+
+A trial may start the robot at any heading and position (`TrialSpec.yaw_deg`, `start_position`); push
+directions, the log and the metrics are all in the start heading frame (`wbc_push.sim.pose`), so a trial's
+numbers do not depend on where in the world it was run.
 """
 
 from __future__ import annotations
@@ -20,7 +24,15 @@ import numpy as np
 from wbc_push.capturability import bound_delta_v, convex_hull, distance_to_edge, lipm_omega
 from wbc_push.controller import TickInfo, make_controller
 from wbc_push.robot import RobotSpec, load_robot
-from wbc_push.sim.metrics import angular_momentum_decay, detection, estimator_rms, false_detections, zmp_peak_to_peak
+from wbc_push.sim.metrics import (
+    angular_momentum_decay,
+    detection,
+    estimator_rms,
+    false_detections,
+    travel,
+    zmp_peak_to_peak,
+)
+from wbc_push.sim.pose import StartPose
 from wbc_push.sim.simulation import Simulation
 from wbc_push.taskfile import TaskConfig, load_tasks
 from wbc_push.types import JointCommand, PushSpec
@@ -30,12 +42,19 @@ GAITS = ("stand", "walk")
 
 @dataclass(frozen=True)
 class PushRequest:
-    """A horizontal push given as ΔV (impulse / total mass) in a direction (0° = +x, 90° = +y)."""
+    """A horizontal push given as ΔV (impulse / total mass) in a direction relative to the robot's initial
+    heading (0° = forward along its initial facing, 90° = toward its left; at yaw 0, +x and +y)."""
 
     body: str = "pelvis"
     direction_deg: float = 0.0
     dv: float = 0.2
     duration: float = 0.1
+
+    def push_spec(self, mass: float, start: float, yaw_deg: float = 0.0) -> PushSpec:
+        """The world push for a robot of `mass` that started at heading `yaw_deg`, from `start` (s): its force
+        is R_z(yaw) times the force in the heading frame (the same numbers, bit for bit, at yaw 0)."""
+        world_deg = StartPose(yaw_deg).world_direction_deg(self.direction_deg)
+        return PushSpec.from_delta_v(self.body, world_deg, self.dv, mass, start, self.duration)
 
 
 @dataclass(frozen=True)
@@ -52,6 +71,12 @@ class TrialSpec:
     noise: bool = False                 # add the task file's [sim.noise] to every reading
     steps: int = 4                      # gait "walk": steps forward, then a closing step
     phase: float = 0.0                  # gait "walk": push at this fraction of a stride (0 = left single support)
+    yaw_deg: float = 0.0                # the robot's heading at start (about world z, counter-clockwise)
+    start_position: tuple[float, float] = (0.0, 0.0)   # where its base starts on the floor (world x, y)
+
+    @property
+    def start(self) -> StartPose:
+        return StartPose(float(self.yaw_deg), float(self.start_position[0]), float(self.start_position[1]))
 
 
 @dataclass
@@ -73,13 +98,26 @@ class TrialResult:
 
 
 class TrialLog:
-    """Per-tick arrays: simulator truth beside the controller's estimates (see DESIGN's trial log)."""
+    """Per-tick arrays: simulator truth beside the controller's estimates (see DESIGN's trial log), in the
+    start heading frame: x along the robot's initial facing, y to its left, origin where its base started.
+
+    Ticks are recorded as they come (truth in the world; the controller's quantities in its own frame) and
+    turned into the heading frame once, in `arrays`. The controller's frame has the world's axes (its IMU
+    reads the world's yaw) and its origin where the base started (its leg odometry starts there), so its
+    positions only turn. At the zero start pose `arrays` gives the recorded numbers unchanged.
+    """
 
     FIELDS = ("t", "com_true", "com_vel_true", "com_est", "com_vel_est", "zmp_true", "zmp_est", "zmp_measured",
               "cmp", "cog_moment", "am_true", "regulator_angle", "pushed", "push_direction_deg", "pelvis",
               "push_active", "qp_ok", "step_time_s", "tau_cmd", "zmp_reference", "feet")
+    WORLD_POINTS = ("com_true", "zmp_true", "pelvis", "feet")       # truth's points: moved and turned
+    TURNED = ("com_vel_true", "am_true",                             # truth's vectors, and the controller's
+              "com_est", "zmp_est", "zmp_measured", "cmp", "zmp_reference",     # points and vectors: turned
+              "com_vel_est", "cog_moment", "regulator_angle")
+    DIRECTIONS = ("push_direction_deg",)                             # the controller's: turned
 
-    def __init__(self) -> None:
+    def __init__(self, start: StartPose | None = None) -> None:
+        self.start = start or StartPose()
         self.columns: dict[str, list] = {k: [] for k in self.FIELDS}
 
     def record(self, sim: Simulation, info: TickInfo | None, command: JointCommand, pelvis: np.ndarray) -> None:
@@ -113,7 +151,18 @@ class TrialLog:
         c["feet"].append(sim.foot_positions())
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {k: np.asarray(v) for k, v in self.columns.items()}
+        out = {k: np.asarray(v) for k, v in self.columns.items()}
+        start = self.start
+        for k in self.WORLD_POINTS:
+            if out[k].size:
+                out[k] = start.to_heading_positions(out[k])
+        for k in self.TURNED:
+            if out[k].size:
+                out[k] = start.to_heading_vectors(out[k])
+        if start.rotated:
+            for k in self.DIRECTIONS:
+                out[k] = np.array([start.heading_direction_deg(float(d)) for d in out[k]])
+        return out
 
 
 def support_polygon(sim: Simulation) -> np.ndarray:
@@ -132,8 +181,10 @@ def support_polygon(sim: Simulation) -> np.ndarray:
 
 def push_bounds(sim: Simulation, direction_deg: float, robot: RobotSpec, n_steps: int) -> dict[str, float]:
     """LIPM capturability bounds for the current COG and support polygon (the feet on the floor) along the
-    push direction: ΔV_0 = ω r, ΔV_1 and ΔV_N with the robot file's maximum step length and step time."""
-    r = max(distance_to_edge(sim.true_com()[:2], np.deg2rad(direction_deg), support_polygon(sim)), 0.0)
+    push direction (relative to the robot's start heading, `sim.start`): ΔV_0 = ω r, ΔV_1 and ΔV_N with the
+    robot file's maximum step length and step time."""
+    angle = np.deg2rad(sim.start.world_direction_deg(direction_deg))
+    r = max(distance_to_edge(sim.true_com()[:2], angle, support_polygon(sim)), 0.0)
     omega = lipm_omega(robot.nominal_cog_height)
     l_max, dt = robot.max_step_length, robot.min_step_time
     return {"bound_dv0_mps": bound_delta_v(r, omega), "bound_dv1_mps": bound_delta_v(r, omega, l_max, dt, 1),
@@ -178,7 +229,9 @@ class TrialRun:
         self.spec, self.robot, self.tasks = spec, robot, tasks
         self.keep_log, self.on_tick = keep_log, on_tick
         self.metrics, self.stop_when_decided = metrics, stop_when_decided
-        self.sim = sim = Simulation(robot, tasks.sim, spec.control_rate_hz, seed=spec.seed, noise=spec.noise)
+        self.start = spec.start
+        self.sim = sim = Simulation(robot, tasks.sim, spec.control_rate_hz, seed=spec.seed, noise=spec.noise,
+                                    yaw_deg=self.start.yaw_deg, position=(self.start.x, self.start.y))
         self.controller = make_controller(spec.variant, robot, tasks, sim.control_period)
         self.walking = spec.gait == "walk"
         g = tasks.gait
@@ -203,7 +256,7 @@ class TrialRun:
                             + g.final_double_support + tasks.trial.walk_rest) if spec.push is not None else 0.0
             duration = max(duration, tasks.trial.settle + walk_time + tasks.trial.walk_rest + interruption)
         self.duration = duration
-        self.log = TrialLog()
+        self.log = TrialLog(self.start)
         self.pelvis0 = sim.pelvis_position()
         self.drift = 0.0
         self.bound: dict[str, float] | None = None
@@ -216,8 +269,7 @@ class TrialRun:
 
     def _add_push(self, push: PushRequest) -> None:
         self.sim.pushes.clear()
-        self.sim.add_push(PushSpec.from_delta_v(push.body, push.direction_deg, push.dv, self.robot.total_mass,
-                                                self.push_start, push.duration))
+        self.sim.add_push(push.push_spec(self.robot.total_mass, self.push_start, self.start.yaw_deg))
 
     @property
     def done(self) -> bool:
@@ -256,7 +308,11 @@ class TrialRun:
         if self.metrics or self.keep_log:
             self.log.record(sim, controller.last_info, command, pelvis)
         if self.walking and getattr(controller, "gait", None) is not None:
-            com, target = sim.true_com(), controller.qp.com.target
+            # the controller's target is in its frame: the world's axes, origin where the base started
+            com, target, start = sim.true_com(), controller.qp.com.target, self.start
+            if start.moved:
+                com[0] -= start.x
+                com[1] -= start.y
             self.tracking.append(math.hypot(com[0] - target[0], com[1] - target[1]))
         if sim.fallen(tasks.trial):
             self.fell, self.fall_time = True, sim.time
@@ -353,7 +409,7 @@ class TrialRun:
         if spec.push is not None and hasattr(controller, "regulated_ticks"):
             metrics["regulated_ticks"] = int(controller.regulated_ticks)   # 0: the regulator never acted
         if self.walking:
-            metrics["distance_m"] = float(sim.pelvis_position()[0] - self.pelvis0[0])
+            metrics.update(travel(self.pelvis0, sim.pelvis_position(), self.start.yaw_deg))
             tracking = self.tracking
             metrics["com_tracking_rms_m"] = float(np.sqrt(np.mean(np.square(tracking)))) if tracking else None
         if self.walking or spec.push is not None:
