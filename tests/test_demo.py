@@ -123,3 +123,20 @@ def test_demo_with_video_writes_a_gif(tmp_path):
     assert frames.shape[1:3] == (settings.video_height, settings.video_width)
     assert abs(_gif_length_s(gif) - SHORT_TRIAL_S) <= 0.1 * SHORT_TRIAL_S    # plays in about real time
     assert frames.std() > 1.0      # an actual picture, not a blank buffer
+
+
+def test_the_support_polygon_is_drawn_in_the_start_heading_frame(g1, tasks):
+    from wbc_push.analysis.demo import PolygonProbe
+    from wbc_push.sim.simulation import Simulation
+
+    polygons = []
+    for yaw, position in ((0.0, (0.0, 0.0)), (60.0, (1.5, -2.0))):
+        sim, probe = Simulation(g1, tasks.sim, yaw_deg=yaw, position=position), PolygonProbe(0.0)
+        for _ in range(5):         # held in the standing posture: the soles on the floor
+            sim.step()
+        probe(sim)
+        polygons.append(probe.polygon)
+    level, turned = polygons
+    # the same vertices (the hull may start at another one)
+    gaps = np.linalg.norm(turned[:, None, :] - level[None, :, :], axis=2)
+    assert turned.shape == level.shape and gaps.min(axis=0).max() < 1e-3 and gaps.min(axis=1).max() < 1e-3

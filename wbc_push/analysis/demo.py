@@ -3,7 +3,10 @@
 The pushes (ΔV, directions, duration, body) and the video settings come from the `[demo]` table of the
 task file. For each push a closed-loop trial runs in MuJoCo; the demo writes `report.md` (a results
 table with the figures embedded), one PNG per push, an overview PNG, `summary.json`, and a GIF of the
-first push rendered headless with `mujoco.Renderer` and a camera tracking the pelvis. A last figure
+first push rendered headless with `mujoco.Renderer` and a camera tracking the pelvis. The robot may start at
+any heading and position (`yaw_deg`, `start_position`): directions, figures and numbers are relative to its
+initial heading (the trial log's start heading frame); only the camera and the arrow live in the world. A last
+figure
 (`regulator_effect.png`, in the style of Fig. 12 of Chang et al.) repeats the first push with the controller
 variants "full" and "no-regulator" and overlays their measured ZMP and angular momentum about the COG.
 """
@@ -33,7 +36,7 @@ from wbc_push.taskfile import TaskConfig, load_tasks, task_table
 DEMO_KEYS = ("dv_mps", "directions_deg", "push_duration_s", "push_body", "video_fps", "video_width",
              "video_height", "camera_distance_m", "camera_elevation_deg", "camera_azimuth_offset_deg",
              "walk_steps", "walk_dv_mps", "walk_push_in_single_support")
-WALK_PUSHES = {"back": 0.0, "front": 180.0}     # pushed from behind: toward +x; from the front: toward −x
+WALK_PUSHES = {"back": 0.0, "front": 180.0}     # pushed from behind: forward; from the front: backward
 
 ARROW_RGBA = np.array([0.9, 0.1, 0.1, 1.0], dtype=np.float32)   # the push, drawn while it acts
 ARROW_LENGTH_M = 0.35
@@ -111,7 +114,8 @@ def load_demo_settings(tasks: TaskConfig) -> DemoSettings:
 
 # --- per-tick probes ---------------------------------------------------------------------------
 class PolygonProbe:
-    """`on_tick` callback keeping the support polygon at the first tick at or after the push start."""
+    """`on_tick` callback keeping the support polygon at the first tick at or after the push start, in the start
+    heading frame (that of the trial's log)."""
 
     def __init__(self, push_start: float) -> None:
         self.push_start = push_start
@@ -119,14 +123,15 @@ class PolygonProbe:
 
     def __call__(self, sim: Simulation) -> None:
         if self.polygon is None and sim.time >= self.push_start - 1e-9:
-            self.polygon = support_polygon(sim)
+            self.polygon = sim.start.to_heading_positions(support_polygon(sim))
 
 
 class FrameRecorder:
     """`on_tick` callback rendering every k-th control tick (k set by the frame rate) off-screen.
 
     It renders a copy of the model (no multisampling, no shadows, for speed on a CPU renderer), so the
-    simulated model is never touched. The camera looks at the pelvis from the side of the push.
+    simulated model is never touched. The camera looks at the pelvis from the side of the push;
+    `direction_deg` is the push's direction in the world (the heading-frame direction turned by the start yaw).
     """
 
     def __init__(self, settings: DemoSettings, direction_deg: float) -> None:
@@ -296,7 +301,7 @@ def _variant_metrics(result: TrialResult, wall_s: float) -> dict[str, Any]:
 
 def _run_regulator_effect(first: PushOutcome, demo_variant: str, settings: DemoSettings, robot: str, tasks: str,
                           robot_spec: RobotSpec, task_config: TaskConfig, duration: float | None, out_dir: Path,
-                          progress: bool) -> dict[str, Any]:
+                          progress: bool, placement: dict[str, Any]) -> dict[str, Any]:
     """The first demo push once per variant of `REGULATOR_VARIANTS`, plotted together.
 
     The demo's own trial of that push is reused when the demo already ran one of these variants (the
@@ -310,7 +315,8 @@ def _run_regulator_effect(first: PushOutcome, demo_variant: str, settings: DemoS
         if variant == demo_variant:
             result, wall = first.result, first.wall_s
         else:
-            spec = TrialSpec(robot=robot, tasks=tasks, variant=variant, gait="stand", push=push, duration=duration)
+            spec = TrialSpec(robot=robot, tasks=tasks, variant=variant, gait="stand", push=push, duration=duration,
+                             **placement)
             tic = time.perf_counter()
             result = run_trial(spec, robot=robot_spec, tasks=task_config, keep_log=True)
             wall = time.perf_counter() - tic
@@ -370,6 +376,13 @@ def _table(pushes: Sequence[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def _start_text(summary: dict[str, Any]) -> str:
+    yaw, (x, y) = summary.get("yaw_deg", 0.0), summary.get("start_position_m", (0.0, 0.0))
+    if yaw == 0.0 and x == 0.0 and y == 0.0:
+        return ""
+    return f"The robot starts at yaw {yaw:g}° about world z with its base at ({x:g}, {y:g}) m; "
+
+
 def _report_text(summary: dict[str, Any], settings: DemoSettings | None = None) -> str:
     s = summary["settings"]
     lines = [
@@ -378,9 +391,10 @@ def _report_text(summary: dict[str, Any], settings: DemoSettings | None = None) 
         f"Task file `{summary['tasks']}`, controller variant `{summary['variant']}`, standing. Each push acts "
         f"on the `{s['push_body']}` for {s['push_duration_s']:g} s, starting at t = {s['push_start_s']:g} s, "
         f"in a trial of {s['trial_duration_s']:g} s; "
-        "0° is +x (forward), 90° is +y (left). ΔV is impulse / total mass; bound ΔV₀ = ω·r is the "
-        "zero-step capturability bound along the push direction (LIPM), from the support polygon at the "
-        "push. Recovered: not fallen and the COG back at rest at the end of the trial.",
+        f"{_start_text(summary)}0° is forward, 90° is to the left of the robot's initial heading. ΔV is "
+        "impulse / total mass; bound ΔV₀ = ω·r is the zero-step capturability bound along the push direction "
+        "(LIPM), from the support polygon at the push. Recovered: not fallen and the COG back at rest at the end "
+        "of the trial.",
         "",
         *_table(summary["pushes"]),
         "",
@@ -415,7 +429,7 @@ def _plot_all(outcomes: Sequence[PushOutcome], settings: DemoSettings, push_star
 
 
 def _run_walking(settings: DemoSettings, robot: str, tasks: str, task_config: TaskConfig, variant: str,
-                 out_dir: Path, progress: bool) -> list[dict[str, Any]]:
+                 out_dir: Path, progress: bool, placement: dict[str, Any]) -> list[dict[str, Any]]:
     """The walking part: the robot walks and is pushed at mid-step from behind and from the front."""
     from wbc_push.analysis.reproduce import plot_scenario, push_phase, push_window
 
@@ -424,7 +438,7 @@ def _run_walking(settings: DemoSettings, robot: str, tasks: str, task_config: Ta
     for side, angle in WALK_PUSHES.items():
         push = PushRequest(settings.push_body, angle, settings.walk_dv, settings.push_duration)
         spec = TrialSpec(robot=robot, tasks=tasks, variant=variant, gait="walk", push=push,
-                         steps=settings.walk_steps, phase=phase)
+                         steps=settings.walk_steps, phase=phase, **placement)
         started = time.perf_counter()
         result = run_trial(spec, keep_log=True)
         m = result.metrics
@@ -436,7 +450,8 @@ def _run_walking(settings: DemoSettings, robot: str, tasks: str, task_config: Ta
         walk = {"side": side, "direction_deg": angle, "dv_mps": settings.walk_dv, "fell": result.fell,
                 "recovered": result.recovered, "steps_taken": m.get("steps_taken"),
                 "capture_steps": m.get("capture_steps"), "step_extension_m": m.get("step_extension_m"),
-                "distance_m": m.get("distance_m"), "qp_failures": result.qp_failures,
+                "distance_m": m.get("distance_m"), "travel_heading_deg": m.get("travel_heading_deg"),
+                "qp_failures": result.qp_failures,
                 "figure": None if figure is None else str(figure), "wall_s": round(time.perf_counter() - started, 1)}
         walks.append(walk)
         if progress:
@@ -451,7 +466,8 @@ def _walking_section(walks: Sequence[dict[str, Any]], settings: DemoSettings) ->
              f"The robot walks {settings.walk_steps} steps (the task file's gait) and is pushed at the pelvis "
              f"{settings.walk_push_in_single_support * 100:.0f} % into the second step's single support, "
              f"ΔV {settings.walk_dv:g} m/s for {settings.push_duration:g} s. Step extension: the first capture "
-             "step's, or the walk's own extended step, along the heading.", "",
+             "step's, or the walk's own extended step, along the heading; distance: the pelvis's, from start "
+             "to end, along the initial heading.", "",
              "| pushed from | recovered | steps taken | capture steps | step extension [mm] | distance [m] "
              "| QP failures |", "|---|---|---|---|---|---|---|"]
     for w in walks:
@@ -468,13 +484,15 @@ def _walking_section(walks: Sequence[dict[str, Any]], settings: DemoSettings) ->
 # --- entry point -------------------------------------------------------------------------------
 def run_demo(robot: str = "g1", tasks: str = "default", out_dir: Path = Path("out/demo"), video: bool = True,
              progress: bool = True, directions: Sequence[float] | None = None, duration: float | None = None,
-             variant: str = "full", regulator_effect: bool = True, walking: bool = True) -> dict[str, Any]:
+             variant: str = "full", regulator_effect: bool = True, walking: bool = True, yaw_deg: float = 0.0,
+             start_position: tuple[float, float] = (0.0, 0.0)) -> dict[str, Any]:
     """Push the standing robot from each direction of the task file's `[demo]` table; write the report.
 
     `directions` overrides the table's directions and `duration` the trial length (both for quick runs).
     With `regulator_effect` the first push is also run with the variants "full" and "no-regulator" for the
     regulator-effect figure; with `walking`, the walking part runs too (pushes from behind and the front at
-    mid-step, `[demo] walk_*`). Returns a JSON-serialisable summary: `out_dir`, `report`, `pushes` (one dict
+    mid-step, `[demo] walk_*`). Every trial starts the robot at heading `yaw_deg` (about world z) with its base
+    at `start_position`. Returns a JSON-serialisable summary: `out_dir`, `report`, `pushes` (one dict
     per push), `overview`, `video` (the GIF's path or None), `regulator_effect` (None, or the figure's path
     and each variant's `am_decay_s`, `zmp_p2p_m`, `fell`, `recovered`, `qp_failures`), `settings`, `wall_s`.
     """
@@ -485,13 +503,16 @@ def run_demo(robot: str = "g1", tasks: str = "default", out_dir: Path = Path("ou
     settings = load_demo_settings(task_config)
     angles = tuple(float(a) for a in (settings.directions if directions is None else directions))
     push_start = task_config.trial.settle
+    placement = {"yaw_deg": float(yaw_deg), "start_position": (float(start_position[0]), float(start_position[1]))}
+    pose = TrialSpec(**placement).start
 
     outcomes: list[PushOutcome] = []
     pushes: list[dict[str, Any]] = []
     for i, angle in enumerate(angles):
         push = PushRequest(settings.push_body, angle, settings.dv, settings.push_duration)
-        spec = TrialSpec(robot=robot, tasks=tasks, variant=variant, gait="stand", push=push, duration=duration)
-        recorder = FrameRecorder(settings, angle) if video and i == 0 else None
+        spec = TrialSpec(robot=robot, tasks=tasks, variant=variant, gait="stand", push=push, duration=duration,
+                         **placement)
+        recorder = FrameRecorder(settings, pose.world_direction_deg(angle)) if video and i == 0 else None
         outcome = _run_push(spec, robot_spec, task_config, recorder)
         if recorder is not None and recorder.frames:
             outcome.video = recorder.write_gif(out_dir / f"{_file_stem(angle)}.gif")
@@ -504,8 +525,8 @@ def run_demo(robot: str = "g1", tasks: str = "default", out_dir: Path = Path("ou
     effect = None
     if regulator_effect and outcomes:
         effect = _run_regulator_effect(outcomes[0], variant, settings, robot, tasks, robot_spec, task_config,
-                                       duration, out_dir, progress)
-    walks = _run_walking(settings, robot, tasks, task_config, variant, out_dir, progress) if walking else []
+                                       duration, out_dir, progress, placement)
+    walks = _run_walking(settings, robot, tasks, task_config, variant, out_dir, progress, placement) if walking else []
     for summary_push, outcome in zip(pushes, outcomes, strict=True):
         summary_push["figure"] = str(outcome.figure)
     report_path = out_dir / "report.md"
@@ -515,6 +536,8 @@ def run_demo(robot: str = "g1", tasks: str = "default", out_dir: Path = Path("ou
         "robot": robot,
         "tasks": str(task_config.path),
         "variant": variant,
+        "yaw_deg": placement["yaw_deg"],
+        "start_position_m": list(placement["start_position"]),
         "settings": {"dv_mps": settings.dv, "directions_deg": list(angles),
                      "push_duration_s": settings.push_duration, "push_body": settings.push_body,
                      "push_start_s": push_start,

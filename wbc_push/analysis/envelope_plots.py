@@ -47,7 +47,8 @@ def _closed(theta: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def polar_plot(rows: Sequence[Row], variant: str, path: str | Path) -> Path:
-    """dv_max and the ΔV_0/ΔV_1/ΔV_N bounds against the push direction (0° = +x, counter-clockwise)."""
+    """dv_max and the ΔV_0/ΔV_1/ΔV_N bounds against the push direction (0° = forward along the initial heading,
+    counter-clockwise)."""
     mine = [r for r in rows if r["variant"] == variant]
     if not mine:
         raise ValueError(f"no rows for variant '{variant}'")

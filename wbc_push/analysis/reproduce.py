@@ -1,8 +1,8 @@
 """`wbc-push reproduce`: the paper's §III (Chang et al.) on our robot, with its numbers beside ours.
 
 The robot walks the task file's gait (the `paper` profile: slow 100 mm steps) and is pushed at the pelvis
-in the middle of a single support, from the front (toward −x: the paper's "front push") and from the back
-(toward +x), each with the full controller and with `no-regulator`. The push is the paper's, scaled by
+in the middle of a single support, from the front (backward: the paper's "front push") and from the back
+(forward), each with the full controller and with `no-regulator`. The push is the paper's, scaled by
 mass: ΔV = F·T / m_paper (80 N × 0.15 s on 68 kg: 0.176 m/s), and again at each further scale of the
 `[reproduce]` table. One unpushed walk per variant is the reference that the push-induced angular momentum
 and the stop position are measured against.
@@ -12,7 +12,9 @@ good), `am_decay_vs_walk_s` (the same on L − L_walk, the deviation from the un
 added, since a walk has angular momentum of its own), the peak-to-peak ZMP error against the pattern's ZMP
 reference after the push, the step extension of the first capture step, and where the COG stops (against
 where the unpushed walk stops). Figures in the style of Figs. 12-15: (a) measured ZMP and its reference,
-(b) angular momentum about the COG, (c) COG and footsteps in the sagittal plane.
+(b) angular momentum about the COG, (c) COG and footsteps in the sagittal plane. The robot may start at any
+heading and position (`run_reproduce`'s `yaw_deg`, `start_position`); everything is measured in the trial
+log's start heading frame, so x is along the robot's initial facing (sagittal) and y to its left.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from wbc_push.taskfile import TaskConfig, load_tasks, task_table
 REPRODUCE_KEYS = ("paper_force_n", "paper_duration_s", "paper_mass_kg", "scales", "steps", "push_body",
                   "push_in_single_support", "paper")
 PAPER_KEYS = ("am_decay_s", "back_extension_m", "front_stop_m", "back_stop_m", "back_stop_past_reference_m")
-SIDES = {"front": 180.0, "back": 0.0}    # pushed from the front: toward −x; from the back: toward +x
+SIDES = {"front": 180.0, "back": 0.0}    # pushed from the front: backward; from the back: forward
 VARIANTS = ("full", "no-regulator")
 COLOURS = {"full": "tab:blue", "no-regulator": "tab:orange"}
 ZMP_WINDOW_S = 3.0    # the ZMP error's peak-to-peak is taken over this long after the push
@@ -133,13 +135,15 @@ def push_phase(tasks: TaskConfig, fraction_of_single_support: float) -> float:
 
 
 def trial_spec(scenario: Scenario, settings: ReproduceSettings, robot: str, tasks: str,
-               task_config: TaskConfig) -> TrialSpec:
+               task_config: TaskConfig, yaw_deg: float = 0.0,
+               start_position: tuple[float, float] = (0.0, 0.0)) -> TrialSpec:
     push = None
     if scenario.side is not None:
         push = PushRequest(settings.push_body, SIDES[scenario.side], settings.paper_dv * scenario.scale,
                            settings.paper_duration)
     return TrialSpec(robot=robot, tasks=tasks, variant=scenario.variant, gait="walk", push=push,
-                     steps=settings.steps, phase=push_phase(task_config, settings.push_in_single_support))
+                     steps=settings.steps, phase=push_phase(task_config, settings.push_in_single_support),
+                     yaw_deg=yaw_deg, start_position=start_position)
 
 
 def _run(scenario: Scenario, spec: TrialSpec) -> tuple[Scenario, dict[str, Any], Log, float]:
@@ -167,7 +171,8 @@ def am_decay_vs_walk(log: Log, walk: Log, push_start: float, push_end: float) ->
 
 
 def zmp_error_peak_to_peak(log: Log, push_end: float, window: float = ZMP_WINDOW_S) -> float | None:
-    """Peak-to-peak of the measured ZMP minus the pattern's ZMP reference along x, for `window` after the push."""
+    """Peak-to-peak of the measured ZMP minus the pattern's ZMP reference along x (the initial heading: the log is
+    in the start heading frame), for `window` after the push."""
     t = log["t"]
     keep = (t >= push_end - 1e-9) & (t <= push_end + window)
     error = log["zmp_measured"][keep, 0] - log["zmp_reference"][keep, 0]
@@ -176,7 +181,7 @@ def zmp_error_peak_to_peak(log: Log, push_end: float, window: float = ZMP_WINDOW
 
 
 def stop_position(log: Log) -> float:
-    """Where the COG ends up along x, relative to where it started."""
+    """Where the COG ends up along the robot's initial heading (the log's x), relative to where it started."""
     return float(log["com_true"][-1, 0] - log["com_true"][0, 0])
 
 
@@ -276,6 +281,13 @@ def _paper_column(row: dict[str, Any], paper: PaperValues) -> str:
     return f"{decay}; stops at {paper.front_stop_m * 1e3:.0f} mm"
 
 
+def _start_note(summary: dict[str, Any]) -> str:
+    yaw, (x, y) = summary.get("yaw_deg", 0.0), summary.get("start_position_m", (0.0, 0.0))
+    if yaw == 0.0 and x == 0.0 and y == 0.0:
+        return ""
+    return f" (yaw {yaw:g}° about world z, base starting at ({x:g}, {y:g}) m)"
+
+
 def report_text(summary: dict[str, Any], paper: PaperValues) -> str:
     s = summary["settings"]
     lines = [
@@ -286,12 +298,13 @@ def report_text(summary: dict[str, Any], paper: PaperValues) -> str:
         f"support. Pelvis pushes of ΔV = {s['paper_dv_mps']:.3f} m/s × {', '.join(f'{k:g}' for k in s['scales'])} "
         f"(the paper's {s['paper_force_n']:g} N × {s['paper_duration_s']:g} s on {s['paper_mass_kg']:g} kg) for "
         f"{s['paper_duration_s']:g} s, starting {s['push_in_single_support'] * 100:.0f} % into the second step's "
-        "single support; front = toward −x, back = toward +x.",
+        f"single support; front = backward, back = forward along the robot's initial heading{_start_note(summary)}.",
         "",
         "Columns: AM decay = |L| about the COG below 10 % of its peak since the push, for good (walking has "
         "angular momentum of its own, so this ends near the end of the walk); AM decay vs walk = the same on "
         "L − L(unpushed walk of the same variant); ZMP error p2p = peak-to-peak of measured − reference ZMP "
-        f"(x) over {ZMP_WINDOW_S:g} s after the push; stop = final COG x from its start (the unpushed walk's "
+        f"(x) over {ZMP_WINDOW_S:g} s after the push; stop = final COG x (along the initial heading) from its "
+        "start (the unpushed walk's "
         "beside it).",
         "",
         "| scenario | recovered | AM decay [s] | AM decay vs walk [s] | ZMP error p2p [mm] | step extension [mm] "
@@ -317,9 +330,11 @@ def report_text(summary: dict[str, Any], paper: PaperValues) -> str:
 
 
 def run_reproduce(robot: str = "g1", tasks: str = "paper", out_dir: Path = Path("out/reproduce"), workers: int = 2,
-                  progress: bool = True, scales: Sequence[float] | None = None, steps: int | None = None) -> dict:
+                  progress: bool = True, scales: Sequence[float] | None = None, steps: int | None = None,
+                  yaw_deg: float = 0.0, start_position: tuple[float, float] = (0.0, 0.0)) -> dict:
     """Run every scenario (in `workers` processes), write `out_dir/report.md`, the figures and
-    `summary.json`; return the summary. `scales` and `steps` override the task file's (for quick runs)."""
+    `summary.json`; return the summary. `scales` and `steps` override the task file's (for quick runs). Every
+    trial starts the robot at heading `yaw_deg` (about world z) with its base at `start_position`."""
     started = time.perf_counter()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -334,7 +349,8 @@ def run_reproduce(robot: str = "g1", tasks: str = "paper", out_dir: Path = Path(
     results: dict[Scenario, tuple[dict[str, Any], Log]] = {}
     stream = sys.stderr if progress else None
     with ProcessPoolExecutor(max(1, min(workers, len(todo)))) as pool:
-        futures = [pool.submit(_run, sc, trial_spec(sc, settings, robot, tasks, task_config)) for sc in todo]
+        futures = [pool.submit(_run, sc, trial_spec(sc, settings, robot, tasks, task_config, yaw_deg, start_position))
+                   for sc in todo]
         for done, future in enumerate(as_completed(futures), start=1):
             scenario, summary, log, wall = future.result()
             results[scenario] = (summary, log)
@@ -356,6 +372,7 @@ def run_reproduce(robot: str = "g1", tasks: str = "paper", out_dir: Path = Path(
     g = task_config.gait
     summary = {
         "robot": robot, "tasks": str(task_config.path), "out_dir": str(out_dir), "workers": workers,
+        "yaw_deg": float(yaw_deg), "start_position_m": [float(start_position[0]), float(start_position[1])],
         "settings": {"paper_force_n": settings.paper_force, "paper_duration_s": settings.paper_duration,
                      "paper_mass_kg": settings.paper_mass, "paper_dv_mps": settings.paper_dv,
                      "scales": list(settings.scales), "steps": settings.steps,
