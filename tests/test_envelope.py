@@ -176,6 +176,36 @@ def test_csv_rows_are_written_as_cells_finish_and_resume_skips_them(tmp_path):
     assert len(fresh.calls) == 2 and len(read_envelope_csv(tmp_path / "envelope.csv")) == 2
 
 
+def test_a_resumed_sweep_at_another_yaw_runs_its_own_cells(tmp_path):
+    level = make_cells(["full"], "stand", 2, [0.0])
+    first = FailingAfter(100)
+    run_envelope(level, first, tmp_path, progress=False)
+    turned = make_cells(["full"], "stand", 2, [0.0], yaw_deg=60.0)
+    assert {c.key for c in turned}.isdisjoint({c.key for c in level})
+    again = FailingAfter(100)
+    rows = run_envelope(turned, again, tmp_path, resume=True, progress=False)
+    assert [c.yaw_deg for c in again.calls] == [60.0, 60.0]          # nothing taken from the yaw-0 rows
+    assert [r["yaw_deg"] for r in rows] == [60.0, 60.0]
+    assert sorted(r["yaw_deg"] for r in read_envelope_csv(tmp_path / "envelope.csv")) == [0.0, 0.0, 60.0, 60.0]
+    # and the yaw-0 sweep resumed once more finds all its rows
+    last = FailingAfter(100)
+    assert [r["yaw_deg"] for r in run_envelope(level, last, tmp_path, resume=True, progress=False)] == [0.0, 0.0]
+    assert not last.calls
+
+
+def test_a_csv_from_before_the_yaw_column_resumes_as_yaw_0(tmp_path):
+    cells = make_cells(["full"], "stand", 2, [0.0])
+    rows = [stub_cell(c) for c in cells]
+    old_fields = [k for k in CSV_FIELDS if k != "yaw_deg"]
+    (tmp_path / "envelope.csv").write_text(",".join(old_fields) + "\n" + "".join(
+        ",".join("" if r[k] is None else str(r[k]) for k in old_fields) + "\n" for r in rows))
+    again = FailingAfter(100)
+    resumed = run_envelope(cells, again, tmp_path, resume=True, progress=False)
+    assert not again.calls and [r["yaw_deg"] for r in resumed] == [0.0, 0.0]
+    with (tmp_path / "envelope.csv").open(newline="") as f:
+        assert tuple(next(csv.reader(f))) == CSV_FIELDS     # rewritten with today's header
+
+
 class Recording:
     """`stub_cell` that records the cells it was given (in one process)."""
 
@@ -384,3 +414,20 @@ def test_a_walking_no_regulator_cell_takes_the_full_cells_trials_and_gets_the_sa
     # a standing push is regulated: its trial stands for no other variant
     standing = evaluate(Cell("full", "stand", 0.0, 0.0))
     assert standing[KNOWN_KEY].outcomes == ()
+
+
+def test_a_cells_trials_start_at_its_yaw_and_the_evaluators_position(monkeypatch):
+    from wbc_push import envelope
+    from wbc_push.envelope import TrialCellEvaluator
+    from wbc_push.sim.pose import StartPose
+    from wbc_push.sim.trial import TrialRun
+
+    runs_to_push = []
+    original = TrialRun.run_until_push
+    monkeypatch.setattr(TrialRun, "run_until_push", lambda run: (runs_to_push.append(run), original(run))[1])
+    monkeypatch.setattr(envelope, "_pre_push_runs", {})
+    evaluate = TrialCellEvaluator(high=0.4, tolerance=0.4, start_position=(1.0, 2.0))   # one trial per cell
+    row = evaluate(Cell("pd", "stand", 0.0, 90.0, yaw_deg=60.0))
+    assert row["yaw_deg"] == 60.0 and runs_to_push[0].sim.start == StartPose(60.0, 1.0, 2.0)
+    evaluate(Cell("pd", "stand", 0.0, 90.0))            # another yaw: not the run stopped at the first one's push
+    assert len(runs_to_push) == 2 and runs_to_push[1].sim.start == StartPose(0.0, 1.0, 2.0)

@@ -1,8 +1,10 @@
 """Push-recovery envelopes: the largest ΔV a controller recovers from, found by bisection.
 
-An envelope sweep (`wbc-push envelope`) evaluates cells, each a (variant, gait, phase, direction): per seed a
-bisection on ΔV, the cell's dv_max the smallest over the seeds, beside the LIPM capturability bounds ΔV_0,
-ΔV_1 and ΔV_N at the push. Directions are spaced by 360/N degrees starting at 0° (+x); standing uses phase 0.
+An envelope sweep (`wbc-push envelope`) evaluates cells, each a (variant, gait, phase, direction, start yaw):
+per seed a bisection on ΔV, the cell's dv_max the smallest over the seeds, beside the LIPM capturability
+bounds ΔV_0, ΔV_1 and ΔV_N at the push. Directions are spaced by 360/N degrees starting at 0° (forward along
+the robot's initial heading, which is the start yaw about world z); standing uses phase 0. The yaw is part of
+a cell's key and of its CSV row, so a resumed sweep at another yaw runs its own cells beside the others.
 A cell may start its search from a related cell's answer (`run_envelope`'s `start_from`: the CLI starts
 no-regulator cells at the full controller's), on the bisection's own grid (`search_from`).
 """
@@ -155,11 +157,14 @@ def seeds_minimum_threshold(succeeds: Callable[[int, float], bool], seeds: Seque
 # --- envelope sweeps: cells, their evaluation and the CSV ---------------------------------------------------
 
 CSV_NAME = "envelope.csv"
-CSV_FIELDS = ("variant", "gait", "phase", "direction_deg", "dv_max_mps", "bound_dv0_mps", "bound_dv1_mps",
-              "bound_dvN_mps", "fraction_of_bound_0", "fraction_of_bound_1", "fraction_of_bound_N", "trials")
+CSV_FIELDS = ("variant", "gait", "phase", "direction_deg", "yaw_deg", "dv_max_mps", "bound_dv0_mps",
+              "bound_dv1_mps", "bound_dvN_mps", "fraction_of_bound_0", "fraction_of_bound_1", "fraction_of_bound_N",
+              "trials")
+# the header before the start yaw was a column: its rows are read as yaw 0 (every trial then started facing +x)
+_CSV_FIELDS_WITHOUT_YAW = tuple(k for k in CSV_FIELDS if k != "yaw_deg")
 BOUND_KEYS = ("bound_dv0_mps", "bound_dv1_mps", "bound_dvN_mps")
 FRACTION_KEYS = ("fraction_of_bound_0", "fraction_of_bound_1", "fraction_of_bound_N")
-_FLOAT_FIELDS = ("phase", "direction_deg", "dv_max_mps", *BOUND_KEYS, *FRACTION_KEYS)
+_FLOAT_FIELDS = ("phase", "direction_deg", "yaw_deg", "dv_max_mps", *BOUND_KEYS, *FRACTION_KEYS)
 # a row's keys beside the CSV's, from the evaluator to `run_envelope` (never written, dropped from its rows)
 KNOWN_KEY = "_known_trials"      # KnownTrials for the cells that start from this one
 REUSED_KEY = "_reused_trials"    # how many of the row's trials were known ones, not run
@@ -184,23 +189,31 @@ class KnownTrials:
 
 @dataclass(frozen=True)
 class Cell:
-    """One point of an envelope: a controller variant, a gait, a stride phase (walking) and a push direction;
-    `start_dv`, when set, is where its ΔV search starts (`search_from`), not part of what the cell is."""
+    """One point of an envelope: a controller variant, a gait, a stride phase (walking), a push direction
+    (relative to the robot's initial heading) and the robot's start yaw; `start_dv`, when set, is where its ΔV
+    search starts (`search_from`), not part of what the cell is."""
 
     variant: str
     gait: str
     phase: float
     direction_deg: float
+    yaw_deg: float = 0.0
     start_dv: float | None = field(default=None, compare=False)
     known: KnownTrials | None = field(default=None, compare=False)
 
     @property
-    def key(self) -> tuple[str, str, float, float]:
-        return cell_key(self.variant, self.gait, self.phase, self.direction_deg)
+    def key(self) -> tuple[str, str, float, float, float]:
+        return cell_key(self.variant, self.gait, self.phase, self.direction_deg, self.yaw_deg)
 
 
-def cell_key(variant: str, gait: str, phase: float, direction_deg: float) -> tuple[str, str, float, float]:
-    return variant, gait, round(float(phase), 6), round(float(direction_deg), 6)
+def cell_key(variant: str, gait: str, phase: float, direction_deg: float,
+             yaw_deg: float = 0.0) -> tuple[str, str, float, float, float]:
+    return variant, gait, round(float(phase), 6), round(float(direction_deg), 6), round(float(yaw_deg), 6)
+
+
+def row_key(row: Mapping) -> tuple[str, str, float, float, float]:
+    """The key of the cell a CSV row (or an evaluated row) belongs to."""
+    return cell_key(row["variant"], row["gait"], row["phase"], row["direction_deg"], row.get("yaw_deg") or 0.0)
 
 
 def directions(n: int) -> list[float]:
@@ -210,13 +223,15 @@ def directions(n: int) -> list[float]:
     return [360.0 * i / n for i in range(n)]
 
 
-def make_cells(variants: Sequence[str], gait: str, n_directions: int, phases: Sequence[float]) -> list[Cell]:
-    """The cells of a sweep in report order: variant, then phase, then direction. Standing uses phase 0 only."""
+def make_cells(variants: Sequence[str], gait: str, n_directions: int, phases: Sequence[float],
+               yaw_deg: float = 0.0) -> list[Cell]:
+    """The cells of a sweep in report order: variant, then phase, then direction, all with the robot starting
+    at heading `yaw_deg`. Standing uses phase 0 only."""
     use_phases = [float(p) for p in phases] if gait == "walk" else [0.0]
     for p in use_phases:
         if not 0.0 <= p < 1.0:
             raise ValueError(f"push phase must be in [0, 1), got {p}")
-    return [Cell(v, gait, p, d) for v in variants for p in use_phases for d in directions(n_directions)]
+    return [Cell(v, gait, p, d, float(yaw_deg)) for v in variants for p in use_phases for d in directions(n_directions)]
 
 
 def _fraction(dv_max: float, bound: float | None) -> float | None:
@@ -231,7 +246,8 @@ def _fraction(dv_max: float, bound: float | None) -> float | None:
 def envelope_row(cell: Cell, dv_max: float, bounds: Mapping[str, float | None], trials: int) -> dict:
     """A CSV row (as Python values; None = empty) from a cell's threshold and capturability bounds."""
     row: dict[str, object] = {"variant": cell.variant, "gait": cell.gait, "phase": cell.phase,
-                              "direction_deg": cell.direction_deg, "dv_max_mps": round(dv_max, 4)}
+                              "direction_deg": cell.direction_deg, "yaw_deg": cell.yaw_deg,
+                              "dv_max_mps": round(dv_max, 4)}
     for key, fraction_key in zip(BOUND_KEYS, FRACTION_KEYS, strict=True):
         bound = bounds.get(key)
         row[key] = None if bound is None else round(float(bound), 4)
@@ -245,7 +261,7 @@ class TrialCellEvaluator:
     """Evaluates a cell in MuJoCo: the smallest over the seeds of the largest ΔV in [0, high] recovered from
     (`seeds_minimum_threshold`: bisection per seed, conservative). The bounds come from the cell's first
     trial: they depend on the state when the push starts, not on ΔV. Picklable, so that worker processes
-    can run it.
+    can run it. The robot starts at the cell's yaw and at `start_position` (world x, y).
 
     Per seed the trial runs once up to the push; every ΔV tried then finishes a forked copy of that state
     (`TrialRun.finish_forked`), and stops at its recovery verdict (DESIGN's 5 s window). Seeds differ only
@@ -267,6 +283,7 @@ class TrialCellEvaluator:
     high: float = 1.2
     steps: int = 6
     noise: bool = False
+    start_position: tuple[float, float] = (0.0, 0.0)
 
     def __call__(self, cell: Cell) -> dict:
         from wbc_push.controller import SAME_UNTIL_DIFFERENT
@@ -276,12 +293,13 @@ class TrialCellEvaluator:
         bounds: dict[str, float | None] = {}
 
         def pre_push_run(variant: str, seed: int) -> TrialRun:
-            key = (self, variant, cell.gait, cell.phase, seed)
+            key = (self, variant, cell.gait, cell.phase, cell.yaw_deg, seed)
             run = _pre_push_runs.pop(key, None)
             if run is None:
                 spec = TrialSpec(robot=self.robot, tasks=self.tasks, variant=variant, gait=cell.gait,
                                  push=PushRequest(self.body, 0.0, 0.0, self.push_duration),
-                                 seed=seed, phase=cell.phase, steps=self.steps, noise=self.noise)
+                                 seed=seed, phase=cell.phase, steps=self.steps, noise=self.noise,
+                                 yaw_deg=cell.yaw_deg, start_position=self.start_position)
                 run = TrialRun(spec, robot, tasks, metrics=False, stop_when_decided=True)
                 run.run_until_push()
             _pre_push_runs[key] = run          # (re)inserted last: the most recently used
@@ -324,7 +342,7 @@ class TrialCellEvaluator:
 
 
 PRE_PUSH_CACHE = 12          # trial runs kept stopped at their push, per process (4 groups of 3 seeds)
-_pre_push_runs: dict[tuple, TrialRun] = {}   # (evaluator, variant, gait, phase, seed) -> run
+_pre_push_runs: dict[tuple, TrialRun] = {}   # (evaluator, variant, gait, phase, yaw, seed) -> run
 
 
 @functools.cache
@@ -347,7 +365,9 @@ def _parse(row: Mapping[str, str]) -> dict:
     out: dict[str, object] = {}
     for key in CSV_FIELDS:
         text = (row.get(key) or "").strip()
-        if key in _FLOAT_FIELDS:
+        if key == "yaw_deg" and not text:
+            out[key] = 0.0       # a row from before the yaw was a column: its robot started facing +x
+        elif key in _FLOAT_FIELDS:
             out[key] = float(text) if text else None
         elif key == "trials":
             out[key] = int(text)
@@ -363,7 +383,7 @@ def read_envelope_csv(path: str | Path) -> list[dict]:
         return []
     with path.open(newline="") as f:
         reader = csv.DictReader(f)
-        if reader.fieldnames is not None and tuple(reader.fieldnames) != CSV_FIELDS:
+        if reader.fieldnames is not None and tuple(reader.fieldnames) not in (CSV_FIELDS, _CSV_FIELDS_WITHOUT_YAW):
             raise ValueError(f"{path}: unexpected header {reader.fieldnames}; expected {list(CSV_FIELDS)}")
         rows = []
         for raw in reader:
@@ -465,7 +485,7 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
     path = out_dir / CSV_NAME
     wanted = {c.key for c in cells}
     kept = read_envelope_csv(path) if resume else []
-    done = {cell_key(r["variant"], r["gait"], r["phase"], r["direction_deg"]): r for r in kept}
+    done = {row_key(r): r for r in kept}
     todo = [c for c in cells if c.key not in done]
     # rewrite what is kept, so that a row cut short by an interruption does not corrupt the next append
     tmp = path.with_suffix(".csv.tmp")
@@ -488,7 +508,7 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
 
         def record(row: dict) -> None:
             nonlocal n_done, evaluated, reused
-            key = cell_key(row["variant"], row["gait"], row["phase"], row["direction_deg"])
+            key = row_key(row)
             known = row.pop(KNOWN_KEY, None)
             if known is not None:
                 known_trials[key] = known
@@ -512,7 +532,7 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
                 waiting.setdefault(source, []).append(cell)
 
         def released(row: dict) -> list[Cell]:
-            key = cell_key(row["variant"], row["gait"], row["phase"], row["direction_deg"])
+            key = row_key(row)
             return [_with_start(c, key, done, known_trials) for c in waiting.pop(key, [])]
 
         # Local processes get one cell per free worker, those a finished row released first: a no-regulator
@@ -560,7 +580,7 @@ def _start_source(cell: Cell, start_from: Mapping[str, str] | None, wanted: set[
     variant = (start_from or {}).get(cell.variant)
     if variant is None:
         return None
-    key = cell_key(variant, cell.gait, cell.phase, cell.direction_deg)
+    key = cell_key(variant, cell.gait, cell.phase, cell.direction_deg, cell.yaw_deg)
     return key if key in wanted else None
 
 
