@@ -16,6 +16,7 @@ from wbc_push.analysis.reproduce import (
     push_phase,
     run_reproduce,
     scenarios,
+    trial_spec,
     zmp_error_peak_to_peak,
 )
 from wbc_push.config import ConfigError
@@ -51,6 +52,16 @@ def test_scenarios_cover_both_sides_variants_and_scales() -> None:
     names = {(s.side, s.scale, s.variant) for s in scenarios(settings)}
     assert (None, 0.0, "full") in names and (None, 0.0, "no-regulator") in names
     assert len(names) == 2 + 2 * 2 * len(settings.scales)
+
+
+def test_every_scenario_starts_at_the_given_pose() -> None:
+    tasks = load_tasks("paper")
+    settings = load_reproduce_settings(tasks)
+    for scenario in scenarios(settings):
+        spec = trial_spec(scenario, settings, "g1", "paper", tasks, yaw_deg=-135.0, start_position=(1.0, 2.0))
+        assert (spec.yaw_deg, spec.start_position) == (-135.0, (1.0, 2.0))
+        if scenario.side is not None:    # pushed forward or backward along the robot's initial heading
+            assert spec.push is not None and spec.push.direction_deg in (0.0, 180.0)
 
 
 def _log(t: np.ndarray, am: np.ndarray) -> dict[str, np.ndarray]:
