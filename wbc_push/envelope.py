@@ -217,7 +217,8 @@ def row_key(row: Mapping) -> tuple[str, str, float, float, float]:
 
 
 def directions(n: int) -> list[float]:
-    """N push directions evenly spaced by 360/N degrees, starting at 0° (+x, forward): 2 -> [0, 180]."""
+    """N push directions evenly spaced by 360/N degrees, starting at 0° (forward along the initial heading):
+    2 -> [0, 180]."""
     if n < 1:
         raise ValueError(f"need at least one direction, got {n}")
     return [360.0 * i / n for i in range(n)]

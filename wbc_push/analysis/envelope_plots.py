@@ -73,7 +73,8 @@ def polar_plot(rows: Sequence[Row], variant: str, path: str | Path) -> Path:
         ax.set_title(_phase_title(gait, phase), fontsize=10)
         if i == 0:
             ax.legend(loc="upper left", bbox_to_anchor=(-0.25, 1.18), fontsize=7)
-    figure.suptitle(f"Push envelope, variant {variant}\n(m/s; 0° = +x forward, 90° = +y left)", fontsize=11)
+    figure.suptitle(f"Push envelope, variant {variant}\n(m/s; 0° = forward, 90° = left of the initial heading)",
+                    fontsize=11)
     path = Path(path)
     figure.savefig(path)
     return path

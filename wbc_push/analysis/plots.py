@@ -26,7 +26,7 @@ class PushPlot:
     title: str
     push_start: float
     push_end: float
-    polygon: np.ndarray | None = None     # (K, 2) support-polygon vertices at the push, world frame
+    polygon: np.ndarray | None = None     # (K, 2) support-polygon vertices at the push, the log's frame
 
 
 def _new_figure(width_in: float, height_in: float) -> Figure:
