@@ -77,3 +77,15 @@ def test_sign_in_simulation(g1, tasks, direction, expected_class):
     detected = result.metrics["detection"]
     assert detected["detected"] and detected["latency_s"] <= 0.03
     assert classify(detected["direction_deg"]) is expected_class
+
+
+def test_the_push_direction_is_relative_to_the_heading():
+    """A CMP behind the ZMP along the robot's heading is a push from behind (0°), whatever the heading."""
+    for heading in (0.0, 60.0, -135.0):
+        monitor = PushMonitor(0.02, 0.01, 0.0)
+        back = -0.05 * np.array([np.cos(np.radians(heading)), np.sin(np.radians(heading))])
+        state = monitor.update(0.0, back, np.zeros(2), heading)
+        assert state.pushed and state.direction_deg == pytest.approx(0.0, abs=1e-9)
+        assert state.push_class is PushClass.BACK
+        left = 0.05 * np.array([np.sin(np.radians(heading)), -np.cos(np.radians(heading))])   # CMP to the right
+        assert monitor.update(0.002, left, np.zeros(2), heading).direction_deg == pytest.approx(90.0, abs=1e-9)

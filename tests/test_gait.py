@@ -228,3 +228,15 @@ def test_a_final_hold_brings_the_cog_to_rest_on_the_stance_centre():
     assert np.abs(held.zmp[hold] - held.zmp[-1]).max() < 1e-12
     with pytest.raises(ValueError, match="final_hold"):
         walking_pattern(LEFT, RIGHT, steps, PARAMS, 0.002, final_double_support=1.5, final_hold=1.5)
+
+
+@pytest.mark.parametrize("yaw", [60.0, -135.0])
+def test_footsteps_go_along_the_heading(yaw):
+    c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
+    R = np.array([[c, -s], [s, c]])
+    left, right = np.array([0.0, 0.1185]), np.array([0.0, -0.1185])
+    level = plan_footsteps(left, right, 4, PARAMS, first="right")
+    turned = plan_footsteps(R @ left, R @ right, 4, PARAMS, first="right", heading=R)
+    assert [f.side for f in turned] == [f.side for f in level]
+    for a, b in zip(level, turned, strict=True):
+        np.testing.assert_allclose(b.position, R @ a.position, atol=1e-12)

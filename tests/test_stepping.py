@@ -290,3 +290,35 @@ def test_a_slow_walk_steps_when_the_capture_point_leaves_the_stance_foot_after_t
     steps = run.controller.locomotion.capture_steps
     assert steps and run.push_end < steps[0].start_time <= run.push_end + paper.stepping.walking_push_memory
     assert not run.fell
+
+
+def _rotation(deg: float) -> np.ndarray:
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    return np.array([[c, -s], [s, c]])
+
+
+@pytest.mark.parametrize("yaw", [60.0, -135.0])
+def test_step_limits_and_the_swing_choice_hold_in_the_heading_frame(yaw):
+    """A robot facing `yaw` steps as the same robot facing +x would, turned by yaw: the limits, the crossing
+    test and the choice of swing foot are judged along its heading, not along world x."""
+    R = _rotation(yaw)
+    limits = StepLimits(0.4, 0.16, 0.45, 0.08, 0.17, 0.25)
+    stance = np.array([0.3, -0.2])
+    for target in (np.array([1.0, 0.1]), np.array([0.35, -0.25]), np.array([-0.2, 0.6])):
+        level = limit_step(target, np.zeros(2), +1.0, limits)
+        turned = limit_step(stance + R @ target, stance, +1.0, limits, R)
+        np.testing.assert_allclose(turned, stance + R @ level, atol=1e-12)
+    omega = math.sqrt(G / 0.66)
+    offsets = {"left": np.zeros(2), "right": np.zeros(2)}
+    centres = {"left": np.array([0.0, 0.12]), "right": np.array([0.0, -0.12])}
+    level = StepController(omega, limits, 0.35, offsets, 0.02)
+    turned = StepController(omega, limits, 0.35, offsets, 0.02, heading=R)
+    for xi in (np.array([0.05, 0.3]), np.array([0.3, -0.02]), np.array([-0.25, -0.05])):
+        expected = level.choose_swing(xi, centres, 0.35)
+        assert turned.choose_swing(R @ xi, {f: R @ c for f, c in centres.items()}, 0.35) == expected
+    soles = {f: np.array([*(R @ c), 0.0]) for f, c in centres.items()}
+    com, velocity = np.array([*(R @ np.array([0.05, 0.0])), 0.66]), np.array([*(R @ np.array([0.9, 0.0])), 0.0])
+    step = turned.plan(0.0, com, velocity, soles, planned_centre=R @ np.array([0.2, 0.12]))
+    ahead = R.T @ (step.target_centre - R @ centres[step.stance])
+    assert 0.0 < ahead[0] <= 0.4 + 1e-12          # forward along the heading, within the step length
+    assert step.extension == pytest.approx(float((R.T @ step.target_centre)[0] - 0.2))

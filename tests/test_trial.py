@@ -156,8 +156,9 @@ def test_the_log_is_in_the_start_heading_frame():
     for key in ("com_est", "zmp_measured", "am_true", "com_vel_true", "cog_moment"):
         v = np.asarray(raw[key])
         assert out[key][:, :2] == pytest.approx(np.c_[v[:, 1], -v[:, 0]], abs=1e-12), key
-    assert out["push_direction_deg"][:2] == pytest.approx([10.0, 100.0], abs=1e-9)
-    assert np.isnan(out["push_direction_deg"][2])
+    # the controller's heading-frame quantities stay as they are
+    assert out["push_direction_deg"].tobytes() == np.asarray(raw["push_direction_deg"]).tobytes()
+    assert out["regulator_angle"].tobytes() == np.asarray(raw["regulator_angle"]).tobytes()
     # the zero pose: the recorded numbers, unchanged
     level = TrialLog()
     level.columns = {k: list(v) for k, v in raw.items()}

@@ -57,7 +57,7 @@ class PushClass(enum.Enum):
 @dataclass(frozen=True)
 class PushState:
     pushed: bool
-    direction_deg: float | None     # angle of ZMP − CMP in the ground plane (0° = +x), while pushed
+    direction_deg: float | None     # angle of ZMP − CMP in the ground plane, from the heading (0° = forward)
     push_class: PushClass
     separation_m: float             # ‖CMP − ZMP‖
     since_s: float | None           # time the current push was declared
@@ -103,7 +103,8 @@ class PushMonitor:
         """The state reported while the monitor is not yet looking (estimator warm-up)."""
         return PushState(False, None, PushClass.NONE, 0.0, None)
 
-    def update(self, t: float, cmp: np.ndarray, zmp: np.ndarray) -> PushState:
+    def update(self, t: float, cmp: np.ndarray, zmp: np.ndarray, heading_deg: float = 0.0) -> PushState:
+        """`heading_deg`: the heading's yaw; the push direction is reported relative to it (0° = forward)."""
         delta = cmp - zmp
         separation = float(math.hypot(delta[0], delta[1]))
         if not math.isfinite(separation):
@@ -123,7 +124,9 @@ class PushMonitor:
         else:
             self._candidate_since = None
         if self.pushed and separation >= self.release_threshold:
-            self._direction = math.degrees(math.atan2(-delta[1], -delta[0]))
+            direction = math.degrees(math.atan2(-delta[1], -delta[0])) - heading_deg
+            self._direction = direction - 360.0 if direction > 180.0 else direction + 360.0 if direction <= -180.0 \
+                else direction
         direction = self._direction if self.pushed else None
         push_class = classify(direction, self.side_within_deg) if direction is not None else PushClass.NONE
         return PushState(self.pushed, direction, push_class, separation, self._since)
@@ -170,5 +173,6 @@ class PushSensing:
             self.monitor.set_thresholds(c.walking_threshold, c.walking_release_threshold)
         else:
             self.monitor.set_thresholds(c.threshold, c.release_threshold)
-        push = self.monitor.update(est.t, cmp, zmp) if est.settled else self.monitor.idle()
+        heading_deg = math.degrees(math.atan2(est.heading[1, 0], est.heading[0, 0]))
+        push = self.monitor.update(est.t, cmp, zmp, heading_deg) if est.settled else self.monitor.idle()
         return PushSensingOutput(cmp, moment, push, in_flight)

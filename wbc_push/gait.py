@@ -113,13 +113,18 @@ def swing_trajectory(start: np.ndarray, end: np.ndarray, height: float, duration
 
 
 def plan_footsteps(left: np.ndarray, right: np.ndarray, n_steps: int, params: GaitParameters,
-                   first: str = "left") -> list[Footstep]:
-    """`n_steps` steps forward (+x) from the feet's sole centres, alternating from `first`, then a closing
-    step that brings the trailing foot beside the leading one. Each step lands `step_length` ahead of the
-    other foot, `step_width` apart laterally, but travels at most a walking stride (2 · `step_length`)
-    forward: from feet far apart fore-aft (a walk resumed after a long capture step) the first step is a
-    shorter one, not a lunge past the front foot (0.58 m in one swing, measured: its landing fell short
-    and the walk drifted sideways until it fell)."""
+                   first: str = "left", heading: np.ndarray | None = None) -> list[Footstep]:
+    """`n_steps` steps forward from the feet's sole centres (world x, y), alternating from `first`, then a
+    closing step that brings the trailing foot beside the leading one. Forward is the heading's x axis
+    (`heading`: the 2x2 rotation from the heading frame to the world; default the world's axes). Each step
+    lands `step_length` ahead of the other foot, `step_width` apart laterally, but travels at most a walking
+    stride (2 · `step_length`) forward: from feet far apart fore-aft (a walk resumed after a long capture
+    step) the first step is a shorter one, not a lunge past the front foot (0.58 m in one swing, measured:
+    its landing fell short and the walk drifted sideways until it fell)."""
+    if heading is not None:
+        steps = plan_footsteps(heading.T @ np.asarray(left, float)[:2], heading.T @ np.asarray(right, float)[:2],
+                               n_steps, params, first)
+        return [Footstep(step.side, heading @ step.position) for step in steps]
     positions = {"left": np.asarray(left, float)[:2].copy(), "right": np.asarray(right, float)[:2].copy()}
     mid_y = 0.5 * (positions["left"][1] + positions["right"][1])
     lateral = {"left": mid_y + 0.5 * params.step_width, "right": mid_y - 0.5 * params.step_width}

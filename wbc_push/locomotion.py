@@ -188,7 +188,7 @@ class Locomotion:
         limits = StepLimits(self.robot.max_step_length, st.min_width, st.max_width, st.long_step_min_width,
                             st.wide_until, st.long_step_from)
         self._steps = StepController(self.omega, limits, st.step_time, offsets, st.swing_choice_margin,
-                                     st.side_step_ratio)
+                                     st.side_step_ratio, heading[:2, :2].copy())
 
     def _stance_height(self, first: np.ndarray, second: np.ndarray) -> float:
         """COG height for a stance with sole centres `first`, `second` (see `stance_cog_height`)."""
@@ -206,7 +206,8 @@ class Locomotion:
         trailing = min(centres, key=lambda f: float(forward @ centres[f]))  # the foot behind steps first
         if abs(float(forward @ (centres["left"] - centres["right"]))) < g.side_by_side_tolerance:
             trailing = "left"
-        steps = plan_footsteps(centres["left"], centres["right"], self.walk_request, params, first=trailing)
+        steps = plan_footsteps(centres["left"], centres["right"], self.walk_request, params, first=trailing,
+                               heading=self._heading[:2, :2])
         pattern = walking_pattern(centres["left"], centres["right"], steps, params, self.period,
                                   g.initial_double_support, g.final_double_support, g.initial_hold,
                                   start_com=est.com[:2], final_hold=g.final_hold)

@@ -109,8 +109,9 @@ class LocomotionFlags:
 
 @dataclass(frozen=True)
 class Regulation:
-    """The regulator stage's answer for one tick. `impedance` is eq. (7)'s state, None while the regulator
-    does not act; then the angular-momentum task is off and the upper body keeps the heading."""
+    """The regulator stage's answer for one tick. `impedance` is eq. (7)'s state in the heading frame (roll
+    about its x axis, pitch about its y axis), None while the regulator does not act; then the angular-momentum
+    task is off and the upper body keeps the heading. The momentum target and rate are world vectors."""
 
     impedance: RegulatorOutput | None
     momentum_target: np.ndarray      # L* (world), the measured momentum while acting
@@ -174,10 +175,14 @@ class RegulatorStage:
         if self._released_at is not None and t - self._released_at > rc.hold:
             share = max(0.0, 1.0 - (t - self._released_at - rc.hold) / max(rc.release, 1e-9))
         momentum = est.terms.momentum[3:]
+        heading = est.heading
         if share < 1.0 and self._release_output is not None:
             out = self._release_output
         else:
-            out = self.impedance.update(self.period, momentum, sensing.cog_moment)
+            # roll and pitch are about the heading's axes: the momentum and T_COG in the heading frame
+            moment = heading[:2, :2].T @ sensing.cog_moment
+            out = self.impedance.update(self.period, heading.T @ momentum, moment)
             self._release_output = out
         self.regulated_ticks += 1
-        return Regulation(out, momentum, out.momentum_rate, share * self.momentum_weight, share * out.angle)
+        return Regulation(out, momentum, heading @ out.momentum_rate, share * self.momentum_weight,
+                          share * out.angle)

@@ -67,15 +67,16 @@ class StepLimits:
         return self.min_width + share * (self.long_min_width - self.min_width)
 
 
-def limit_step(target: np.ndarray, stance: np.ndarray, swing_side: float, limits: StepLimits) -> np.ndarray:
-    """Clamp a foothold (x, y) to the limits; `swing_side` is +1 when the swing foot is the left one.
-
-    The lateral band is on the swing side of the stance foot: the legs never cross.
-    """
-    dx = float(np.clip(target[0] - stance[0], -limits.max_length, limits.max_length))
-    lateral = swing_side * (target[1] - stance[1])
-    lateral = float(np.clip(lateral, limits.lateral_minimum(dx), limits.max_width))
-    return np.array([stance[0] + dx, stance[1] + swing_side * lateral])
+def limit_step(target: np.ndarray, stance: np.ndarray, swing_side: float, limits: StepLimits,
+               heading: np.ndarray | None = None) -> np.ndarray:
+    """Clamp a foothold (x, y, world) to the limits, which hold in the heading frame (`heading`: the 2x2
+    rotation from it to the world; default the world's axes); `swing_side` is +1 when the swing foot is the
+    left one. The lateral band is on the swing side of the stance foot: the legs never cross."""
+    delta = target - stance if heading is None else heading.T @ (target - stance)
+    dx = float(np.clip(delta[0], -limits.max_length, limits.max_length))
+    lateral = float(np.clip(swing_side * delta[1], limits.lateral_minimum(dx), limits.max_width))
+    local = np.array([dx, swing_side * lateral])
+    return stance + (local if heading is None else heading @ local)
 
 
 @dataclass(frozen=True)
@@ -93,11 +94,14 @@ class CaptureStep:
     planned_centre: np.ndarray | None = None   # where the walking pattern had this foot land, if walking
     min_width: float | None = None             # this step's lateral minimum at any fore-aft distance (None: the
                                                # limits' band)
+    forward: np.ndarray = dataclasses.field(default_factory=lambda: np.array([1.0, 0.0]))   # the heading (x, y)
 
     @property
     def extension(self) -> float | None:
-        """Landing point minus the pattern's (along x, the walking direction), for steps that replace one."""
-        return None if self.planned_centre is None else float(self.target_centre[0] - self.planned_centre[0])
+        """Landing point minus the pattern's along the heading, for steps that replace a walking swing."""
+        if self.planned_centre is None:
+            return None
+        return float(self.forward @ (self.target_centre - self.planned_centre))
 
     def progress(self, t: float) -> float:
         return (t - self.start_time) / self.duration
@@ -111,11 +115,18 @@ class StepController:
 
     def __init__(self, omega: float, limits: StepLimits, step_time: float,
                  sole_offsets: dict[str, np.ndarray], swing_choice_margin: float = math.inf,
-                 side_step_ratio: float = 0.5) -> None:
+                 side_step_ratio: float = 0.5, heading: np.ndarray | None = None) -> None:
+        """`heading`: the 2x2 rotation from the heading frame to the world (default the world's axes); step
+        limits, the legs' crossing and the side of a push are judged in it."""
         self.omega, self.limits, self.step_time = omega, limits, step_time
         self.sole_offsets = sole_offsets
         self.swing_choice_margin = swing_choice_margin
         self.side_step_ratio = side_step_ratio
+        self.heading = heading
+
+    def _local(self, vector: np.ndarray) -> np.ndarray:
+        """A world vector (x, y) in the heading frame."""
+        return vector if self.heading is None else self.heading.T @ vector
 
     def _step_toward(self, xi: np.ndarray, centres: dict[str, np.ndarray], swing: str,
                      duration: float) -> tuple[float, bool]:
@@ -124,8 +135,8 @@ class StepController:
         on the stance foot's other side, inside the lateral minimum: no step of this foot moves toward it)."""
         stance, side = other_foot(swing), lateral_sign(swing)
         target = delay_aware_target(xi, centres[stance], self.omega, duration)
-        landing = limit_step(target, centres[stance], side, self.limits)
-        offset = target - centres[stance]
+        landing = limit_step(target, centres[stance], side, self.limits, self.heading)
+        offset = self._local(target - centres[stance])
         crossing = side * float(offset[1]) < self.limits.lateral_minimum(float(offset[0]))
         return float(np.linalg.norm(target - landing)), crossing
 
@@ -146,9 +157,8 @@ class StepController:
             return open_feet[0]
         if len(open_feet) == 2 and abs(steps["left"][0] - steps["right"][0]) > self.swing_choice_margin:
             return min(open_feet, key=lambda f: steps[f][0])
-        mid = 0.5 * (centres["left"] + centres["right"])
-        lateral = xi[1] - mid[1]
-        if abs(lateral) > self.side_step_ratio * abs(xi[0] - mid[0]):
+        along, lateral = self._local(xi - 0.5 * (centres["left"] + centres["right"]))
+        if abs(lateral) > self.side_step_ratio * abs(along):
             return "left" if lateral > 0 else "right"
         return max(centres, key=lambda f: float(np.linalg.norm(centres[f] - xi)))
 
@@ -168,12 +178,16 @@ class StepController:
                  stance_sole: np.ndarray, lateral_only: bool = False) -> CaptureStep:
         """The same step with its landing point recomputed from the state now and the swing time left
         (a push still acting when the step started keeps moving the capture point); `lateral_only` keeps
-        the landing point's x and moves only its y."""
+        the landing point where it was along the heading and moves it only sideways."""
         stance_centre = stance_sole[:2] + self.sole_offsets[step.stance]
         target = delay_aware_target(self.capture_point(com, com_velocity), stance_centre, self.omega,
                                     step.start_time + step.duration - t)
         if lateral_only:
-            target = np.array([step.target_centre[0], target[1]])
+            if self.heading is None:
+                target = np.array([step.target_centre[0], target[1]])
+            else:
+                forward, side = self.heading[:, 0], self.heading[:, 1]
+                target = forward * float(forward @ step.target_centre) + side * float(side @ target)
         landing, end = self._landing(target, stance_centre, step.swing, step.min_width)
         return dataclasses.replace(step, target=end, target_centre=landing)
 
@@ -184,7 +198,7 @@ class StepController:
         centre there."""
         limits = self.limits if min_width is None else dataclasses.replace(self.limits, min_width=min_width,
                                                                            long_min_width=None)
-        landing = limit_step(target, stance_centre, lateral_sign(swing), limits)
+        landing = limit_step(target, stance_centre, lateral_sign(swing), limits, self.heading)
         offset = self.sole_offsets[swing]
         return landing, np.array([landing[0] - offset[0], landing[1] - offset[1], 0.0])
 
@@ -206,4 +220,4 @@ class StepController:
                                      swing, min_width)
         return CaptureStep(swing, stance, t, duration, soles[swing].copy(), end, landing, reason,
                            None if planned_centre is None else np.asarray(planned_centre, float)[:2].copy(),
-                           min_width)
+                           min_width, np.array([1.0, 0.0]) if self.heading is None else self.heading[:, 0].copy())

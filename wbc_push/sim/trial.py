@@ -115,8 +115,8 @@ class TrialLog:
     WORLD_POINTS = ("com_true", "zmp_true", "pelvis", "feet")       # truth's points: moved and turned
     TURNED = ("com_vel_true", "am_true",                             # truth's vectors, and the controller's
               "com_est", "zmp_est", "zmp_measured", "cmp", "zmp_reference",     # points and vectors: turned
-              "com_vel_est", "cog_moment", "regulator_angle")
-    DIRECTIONS = ("push_direction_deg",)                             # the controller's: turned
+              "com_vel_est", "cog_moment")
+    # (the regulator's angles and the push direction are the controller's, in its heading frame already)
 
     def __init__(self, start: StartPose | None = None) -> None:
         self.start = start or StartPose()
@@ -160,9 +160,6 @@ class TrialLog:
         for k in self.TURNED:
             if out[k].size:
                 out[k] = start.to_heading_vectors(out[k])
-        if start.rotated:
-            for k in self.DIRECTIONS:
-                out[k] = np.array([start.heading_direction_deg(float(d)) for d in out[k]])
         return out
 
 
