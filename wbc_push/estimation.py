@@ -398,7 +398,7 @@ class StateEstimator:
         `lifting`: feet the controller is lifting (its planned swing feet): they do not anchor the leg
         kinematics while their wrenches still feel them on the floor (a foot peeling off moves with its leg)."""
         R, quat_xyzw = self._base_rotation(state.imu_quat)
-        model, data = self.model, self.data
+        model = self.model
         q = np.empty(model.nq)
         q[:3] = 0.0
         q[3:7] = quat_xyzw  # Pinocchio stores (x, y, z, w)
@@ -407,6 +407,36 @@ class StateEstimator:
         v[:3] = 0.0
         v[3:6] = self.imu_in_base @ state.imu_gyro
         v[6:] = state.dq
+        self._leg_odometry(state.t, q, v, R)
+        mark = time.perf_counter()
+        terms = self.terms_computer.compute(q, v)
+        self.terms_time_s = time.perf_counter() - mark   # the model terms, shared with the QP (benchmarks)
+        if self.heading is None:
+            self.heading = yaw_rotation(terms.orientations[self.robot.base_link].rotation)
+        rotations = np.array([terms.contacts[f].rotation for f in self._sole_frames])
+        positions = np.array([terms.contacts[f].translation for f in self._sole_frames])
+        wrenches = self._foot_wrenches(terms, state, rotations)
+        self._update_contacts(wrenches, positions, rotations, lifting)
+        zmp, grf = zmp_from_foot_wrenches(positions, rotations, wrenches)
+        if not math.isfinite(zmp[0] + zmp[1]):
+            zmp = terms.com[:2].copy()  # in flight the ZMP is undefined; the LIPM's is under the COG
+        zmp_rate = np.zeros(2) if zmp_rate_reference is None else zmp_rate_reference
+        com_acc = (R @ (self.imu_in_base @ state.imu_acc))[:2]  # horizontal: gravity drops out
+        cog = self.kalman.update(terms.com[:2], zmp, com_acc, zmp_rate)
+        if self._acc_filtered is None:
+            self._acc_filtered = com_acc
+        else:
+            self._acc_filtered = self._acc_filtered + self._acc_alpha * (com_acc - self._acc_filtered)
+        self._ticks += 1
+        soles = {f: self.anchors[i].copy() for i, f in enumerate(self.feet) if f in self.stance}
+        return EstimatedState(state.t, q, v, self.stance, soles, terms, wrenches, grf, zmp, cog,
+                              self._acc_filtered.copy(), self._ticks * self.period >= self.config.warmup_s,
+                              self.heading)
+
+    def _leg_odometry(self, t: float, q: np.ndarray, v: np.ndarray, R: np.ndarray) -> None:
+        """The base position and linear velocity (q[:3], v[:3], written in place) from the leg kinematics,
+        anchored at the feet in contact; slides are found and re-anchored here."""
+        model, data = self.model, self.data
         pin.forwardKinematics(model, data, q, v)
         placements = [pin.updateFramePlacement(model, data, fid) for fid in self._sole_ids]
         relative = np.array([p.translation for p in placements])
@@ -436,32 +466,30 @@ class StateEstimator:
                 measured = (relative[0] - relative[1])[:2]
                 anchored = (self.anchors[0] - self.anchors[1])[:2]
                 if math.hypot(*(measured - anchored)) > self.config.slip_tolerance:
-                    if self._last_slip is not None and state.t - self._last_slip[1] <= self.config.slip_memory:
+                    if self._last_slip is not None and t - self._last_slip[1] <= self.config.slip_memory:
                         slid = self._last_slip[0]
                     else:
                         slid = 0 if self._friction_use[0] > self._friction_use[1] else 1
                     held = 1 - slid
-                    self._last_slip = (slid, state.t)
+                    self._last_slip = (slid, t)
                     self.anchors[slid, :2] = (self.anchors[held] + relative[slid] - relative[held])[:2]
                     q[:3] = weights @ (self.anchors - relative)
         else:
             rows = [i for i, f in enumerate(self.feet) if f in self.stance]
             q[:3] = (self.anchors[rows] - relative[rows]).sum(axis=0) * (1.0 / len(rows))
             v[:3] = R.T @ (velocity[rows].sum(axis=0) * (-1.0 / len(rows)))
-        mark = time.perf_counter()
-        terms = self.terms_computer.compute(q, v)
-        self.terms_time_s = time.perf_counter() - mark   # the model terms, shared with the QP (benchmarks)
-        if self.heading is None:
-            self.heading = yaw_rotation(terms.orientations[self.robot.base_link].rotation)
 
-        rotations = np.array([terms.contacts[f].rotation for f in self._sole_frames])
-        positions = np.array([terms.contacts[f].translation for f in self._sole_frames])
+    def _foot_wrenches(self, terms: ModelTerms, state: RobotState, rotations: np.ndarray) -> np.ndarray:
+        """Ground wrenches in each sole frame: from the ankle F/T sensors when the robot has them, else from the
+        joint torques (`JointTorqueWrenchObserver`). `rotations`: the sole frames' (world from sole)."""
         if self.robot.has_ankle_ft and state.foot_wrenches is not None:
-            wrenches = np.array([ground_wrench_from_ankle_ft(state.foot_wrenches[i], mass, com, rotations[i])
-                                 for i, (mass, com) in enumerate(self._foot_inertia)])
-        else:
-            wrenches = self.observer.update(terms, state.tau,
-                                            [terms.contacts[f].jacobian for f in self._sole_frames])
+            return np.array([ground_wrench_from_ankle_ft(state.foot_wrenches[i], mass, com, rotations[i])
+                             for i, (mass, com) in enumerate(self._foot_inertia)])
+        return self.observer.update(terms, state.tau, [terms.contacts[f].jacobian for f in self._sole_frames])
+
+    def _update_contacts(self, wrenches: np.ndarray, positions: np.ndarray, rotations: np.ndarray,
+                         lifting: tuple[str, ...]) -> None:
+        """Loads, friction use and contacts from the wrenches; a foot that lands is anchored where it is."""
         wrench_rows = wrenches.tolist()
         normal_forces = [r[0] * w[0] + r[1] * w[1] + r[2] * w[2]   # world f_z per foot
                          for r, w in zip(rotations[:, 2, :].tolist(), wrench_rows, strict=True)]
@@ -487,18 +515,3 @@ class StateEstimator:
                     if np.linalg.norm(landed[:2] - self.anchors[i][:2]) > self.config.reanchor_distance:
                         self.anchors[i] = landed
             self.stance = stance
-        zmp, grf = zmp_from_foot_wrenches(positions, rotations, wrenches)
-        if not math.isfinite(zmp[0] + zmp[1]):
-            zmp = terms.com[:2].copy()  # in flight the ZMP is undefined; the LIPM's is under the COG
-        zmp_rate = np.zeros(2) if zmp_rate_reference is None else zmp_rate_reference
-        com_acc = (R @ (self.imu_in_base @ state.imu_acc))[:2]  # horizontal: gravity drops out
-        cog = self.kalman.update(terms.com[:2], zmp, com_acc, zmp_rate)
-        if self._acc_filtered is None:
-            self._acc_filtered = com_acc
-        else:
-            self._acc_filtered = self._acc_filtered + self._acc_alpha * (com_acc - self._acc_filtered)
-        self._ticks += 1
-        soles = {f: self.anchors[i].copy() for i, f in enumerate(self.feet) if f in self.stance}
-        return EstimatedState(state.t, q, v, self.stance, soles, terms, wrenches, grf, zmp, cog,
-                              self._acc_filtered.copy(), self._ticks * self.period >= self.config.warmup_s,
-                              self.heading)

@@ -188,25 +188,34 @@ def walking_pattern(left: np.ndarray, right: np.ndarray, footsteps: list[Footste
             zmp_knots.append((t + ds - final_hold, target))
         t += ds
         zmp_knots.append((t, target))
-    end = t
-    times = np.arange(0.0, end + 1e-9, period)
+    times = np.arange(0.0, t + 1e-9, period)
     knot_t = np.array([k[0] for k in zmp_knots])
     knot_p = np.array([k[1] for k in zmp_knots])
     zmp = np.column_stack([np.interp(times, knot_t, knot_p[:, i]) for i in range(2)])
-    decay = math.exp(-omega * period)
-    dcm = np.empty_like(zmp)
-    dcm[-1] = zmp[-1]
-    for k in range(len(times) - 2, -1, -1):
-        dcm[k] = zmp[k] + (dcm[k + 1] - zmp[k]) * decay
-    com = np.empty_like(zmp)
-    com[0] = centre
-    for k in range(len(times) - 1):
-        com[k + 1] = dcm[k] + (com[k] - dcm[k]) * decay
-    com_velocity = omega * (dcm - com)
-    com_acceleration = omega**2 * (com - zmp)
+    com, com_velocity, com_acceleration = lipm_from_zmp(zmp, centre, omega, period)
     zmp_rate = np.gradient(zmp, period, axis=0)
     return WalkingPattern(period, times, zmp, zmp_rate, com, com_velocity, com_acceleration,
                           tuple(phases), tuple(footsteps))
+
+
+def lipm_from_zmp(zmp: np.ndarray, start_com: np.ndarray, omega: float, period: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The COG position, velocity and acceleration of the LIPM over a sampled ZMP path that ends at rest: the
+    DCM integrated backwards from the last ZMP, ξ_k = p_k + (ξ_{k+1} − p_k) e^{−ωT} (exact for a ZMP held over
+    the sample), the COG forwards from `start_com`, c_{k+1} = ξ_k + (c_k − ξ_k) e^{−ωT}; ċ = ω (ξ − c),
+    c̈ = ω² (c − p)."""
+    decay = math.exp(-omega * period)
+    dcm = np.empty_like(zmp)
+    dcm[-1] = zmp[-1]
+    for k in range(len(zmp) - 2, -1, -1):
+        dcm[k] = zmp[k] + (dcm[k + 1] - zmp[k]) * decay
+    com = np.empty_like(zmp)
+    com[0] = start_com
+    for k in range(len(zmp) - 1):
+        com[k + 1] = dcm[k] + (com[k] - dcm[k]) * decay
+    com_velocity = omega * (dcm - com)
+    com_acceleration = omega**2 * (com - zmp)
+    return com, com_velocity, com_acceleration
 
 
 @dataclass(frozen=True)
