@@ -15,7 +15,7 @@ import numpy as np
 from wbc_push.robot import RobotSpec, standing_configuration
 from wbc_push.sim.pose import StartPose
 from wbc_push.sim.world import build_world
-from wbc_push.taskfile import SensorNoise, SimConfig, TrialConfig
+from wbc_push.taskfile import SensorNoise, SimConfig, TrialConfig, load_tasks
 from wbc_push.types import JointCommand, PushSpec, RobotState
 
 
@@ -33,10 +33,11 @@ class Simulation:
     then read what a robot standing there would: the IMU's orientation includes the yaw.
     """
 
-    def __init__(self, robot: RobotSpec, sim: SimConfig, control_rate_hz: float | None = None,
+    def __init__(self, robot: RobotSpec, sim: SimConfig | None = None, control_rate_hz: float | None = None,
                  ankle_ft: bool | None = None, seed: int = 0, noise: bool = False, yaw_deg: float = 0.0,
                  position: tuple[float, float] = (0.0, 0.0)) -> None:
         self.robot = robot
+        sim = load_tasks("default").sim if sim is None else sim   # (default: the shipped task file's [sim])
         x, y = position
         self.start = StartPose(float(yaw_deg), float(x), float(y))
         self.noise = sim.noise if noise else SensorNoise()  # the task file's profile, when asked for
