@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from wbc_push.capturability import polygon_halfplanes
-from wbc_push.references import ComReference, MomentumReference, WholeBodyReferences
+from wbc_push.references import ComReference, MomentumReference, SwingReference, WholeBodyReferences
 from wbc_push.robot import standing_configuration
 from wbc_push.wbc.qp import WholeBodyQP, contact_wrench_inequalities
 from wbc_push.wbc.terms import compute_model_terms
@@ -112,19 +114,45 @@ def test_infeasible_problem_is_reported_not_returned(g1, tasks):
     assert sol.tau is None and sol.acceleration is None
 
 
-def test_qpsolvers_backend_agrees_with_proxsuite(g1, tasks):
-    import qpsolvers
+def _single_support_references(terms):
+    """Stand on the left foot with the COG over its sole centre; the right sole held 2 cm above where it is."""
+    left, right = terms.contacts["left_sole"].translation, terms.contacts["right_sole"].translation
+    target = ComReference.at_rest(np.array([left[0] + 0.035, left[1], terms.com[2]]))
+    swing = SwingReference("right", right + np.array([0.0, 0.0, 0.02]), np.zeros(3), np.zeros(3), np.eye(3))
+    return WholeBodyReferences(target, (terms.com, terms.com_velocity), ("left",), swing, np.eye(3), np.eye(3),
+                               MomentumReference.off(), None, target.position[:2])
 
-    name = qpsolvers.available_solvers[0]
-    a = _standing_qp(g1, tasks.wbc)
-    b = _standing_qp(g1, dataclasses.replace(tasks.wbc, solver=name))
-    terms = _terms(g1, a, np.random.default_rng(3), joint_noise=0.02, velocity_noise=0.2)
-    sa, sb = a.solve(terms, _references(terms)), b.solve(terms, _references(terms))
-    assert sa.ok and sb.ok
-    # Same optimum up to solver tolerance; the wrench split between the feet is only weakly regularised,
-    # so torques agree to a few hundredths of a newton-metre, accelerations closely.
-    assert sa.acceleration == pytest.approx(sb.acceleration, abs=1e-3)
-    assert sa.tau == pytest.approx(sb.tau, abs=0.05)
+
+@pytest.mark.filterwarnings("ignore::qpsolvers.warnings.SparseConversionWarning")
+def test_clarabel_through_qpsolvers_agrees_with_proxsuite(g1, tasks):
+    """The same problems through our warm-started ProxQP and through Clarabel (an interior-point solver, via
+    qpsolvers): standing, and on one foot with a torque limit active.
+
+    Tolerances: ProxQP stops at `solver_eps_abs` (1e-6) on its primal and dual residuals, Clarabel at ~1e-8.
+    The accelerations carry the tasks' weights (Hessian eigenvalues from 1e-4 up), so 1e-6 residuals move them
+    by well under 1e-5 (measured: 5e-7). The contact wrenches are pinned by the floating-base equations, except
+    for the split of the load between two feet: along that internal force only the f_z regularisation (1e-6)
+    curves the cost, so it is where the two optima part (measured: 0.02 N, 2e-3 N m in the leg torques). On
+    one foot there is no split and the torques agree as closely as the accelerations (measured: 7e-6 N m)."""
+    proxqp = _standing_qp(g1, tasks.wbc)
+    clarabel = _standing_qp(g1, dataclasses.replace(tasks.wbc, solver="clarabel"))
+    assert proxqp.solver.name == "proxsuite" and clarabel.solver.name == "clarabel"
+    terms = _terms(g1, proxqp, np.random.default_rng(3), joint_noise=0.02, velocity_noise=0.2)
+    limit = tasks.wbc.torque_limit_scale * g1.tau_max
+    for references, wrench_tol, tau_tol in ((_references(terms), 0.1, 0.02),
+                                            (_single_support_references(terms), 1e-4, 1e-4)):
+        a, b = proxqp.solve(terms, references), clarabel.solve(terms, references)
+        assert a.ok and b.ok, (a.status, b.status)
+        assert a.acceleration == pytest.approx(b.acceleration, abs=1e-5)
+        assert a.tau == pytest.approx(b.tau, abs=tau_tol)
+        assert set(a.wrenches) == set(b.wrenches) == set(references.stance)
+        for foot in references.stance:
+            assert a.wrenches[foot] == pytest.approx(b.wrenches[foot], abs=wrench_tol)
+        # the net ground wrench is the floating base's: both feet's together agree as closely as on one foot
+        net = [sum(s.wrenches.values()) for s in (a, b)]
+        assert net[0][:3] == pytest.approx(net[1][:3], abs=1e-3)
+    # (on one foot some joint works at its limit: an active inequality, not only the equality-bound optimum)
+    assert np.any(np.abs(b.tau) >= limit - 1e-3)
 
 
 def test_joint_acceleration_bounds_stop_at_the_limit(g1, tasks):
@@ -172,10 +200,41 @@ def test_swing_foot_rows_give_the_world_frame_acceleration_of_the_sole(g1):
                                np.cross([1.0, 2.0, 3.0], [-2.0, 0.5, 4.0]))
 
 
+def _warm_start_sequence():
+    """tests/data/make_warm_start_sequence.py (it reads and writes the stored sequence) as a module."""
+    path = Path(__file__).parent / "data" / "make_warm_start_sequence.py"
+    spec = importlib.util.spec_from_file_location("make_warm_start_sequence", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_a_warm_start_that_fails_is_solved_again_from_scratch(g1, tasks):
+    """A stored sequence of QP inputs (tests/data/warm_start_sequence.npz, after a walking capture step of the
+    demo's walking push): warm-started with the first tick's preconditioner, ProxQP reported feasible problems
+    of it infeasible. Replayed through a new QP, those solves are retried from scratch (`retries`), and every
+    tick returns a solution (none would have given the safe command), the one a fresh solver finds."""
+    sequence = _warm_start_sequence()
+    data = dict(np.load(sequence.OUT))
+    qp, solutions, retries = sequence.replay(data, g1, tasks)
+    assert qp.solver.retries == retries[-1] > 0, "the stored sequence no longer fails a warm start: record it again"
+    assert all(s.ok for s in solutions), [s.status for s in solutions if not s.ok]
+    retried = [k for k in range(1, len(retries)) if retries[k] > retries[k - 1]]
+    assert retried and retries[0] == 0
+    for k in retried:
+        fresh = WholeBodyQP(g1, tasks.wbc)
+        expected = fresh.solve(sequence.terms(data, k, g1, fresh), sequence.references(data, k))
+        assert expected.ok and fresh.solver.retries == 0
+        np.testing.assert_allclose(solutions[k].acceleration, expected.acceleration, atol=1e-9)
+        np.testing.assert_allclose(solutions[k].tau, expected.tau, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_the_walking_push_whose_warm_starts_fail_reaches_the_motors_without_a_safe_command(g1, tasks):
     # Walking, pushed from the front early in a step (the demo's walking push): the capture step's problems
     # were reported infeasible twice by the warm-started solver with the first tick's preconditioner,
-    # although feasible (a fresh solver solves them); each gave a safe command.
+    # although feasible (a fresh solver solves them); each gave a safe command. (The stored sequence of the
+    # test above is recorded from this trial.)
     from wbc_push.analysis.reproduce import push_phase
     from wbc_push.sim.trial import PushRequest, TrialRun, TrialSpec
 
@@ -183,6 +242,7 @@ def test_a_warm_start_that_fails_is_solved_again_from_scratch(g1, tasks):
     run = TrialRun(TrialSpec(gait="walk", steps=6, phase=push_phase(tasks, 0.5), push=push), g1, tasks, metrics=False)
     run.run_until(3.9)
     assert run.controller.locomotion.capture_steps and not run.fell
+    assert run.controller.qp.solver.retries > 0
     assert run.controller.stats.qp_failures == 0
 
 

@@ -178,12 +178,12 @@ class Locomotion:
 
     def _start(self, est: EstimatedState) -> None:
         """The first tick: the heading frame, the standing COG target over the middle of the soles."""
-        centres = [est.sole_positions[f.name] + np.array([*sole_centre(f), 0.0]) for f in self.robot.feet]
-        support = np.mean(centres, axis=0)
+        heading = self._heading = est.heading
+        offsets = {f.name: heading @ np.array([*sole_centre(f), 0.0]) for f in self.robot.feet}   # world
+        support = np.mean([est.sole_positions[f] + offsets[f] for f in self.feet], axis=0)
         self._standing_height = float(support[2] + self.robot.nominal_cog_height)
         self._com = ComReference.at_rest(support + np.array([0.0, 0.0, self.robot.nominal_cog_height]))
-        heading = self._heading = est.heading
-        offsets = {f.name: (heading @ np.array([*sole_centre(f), 0.0]))[:2] for f in self.robot.feet}
+        offsets = {f: offset[:2] for f, offset in offsets.items()}
         st = self.config
         limits = StepLimits(self.robot.max_step_length, st.min_width, st.max_width, st.long_step_min_width,
                             st.wide_until, st.long_step_from)
