@@ -340,13 +340,15 @@ def test_a_capture_step_at_heading_60_is_the_one_at_heading_0_turned_about_the_s
     np.testing.assert_allclose(swing_b, swing_a @ turned.heading.T, atol=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason="locomotion.Locomotion._start adds the sole-centre offset in world axes, "
-                   "not in the heading frame: at heading 60° the standing COG target is 3.5 cm off the soles' middle")
-def test_the_standing_cog_target_at_heading_60_is_over_the_middle_of_the_soles(make, g1):
-    robot, locomotion = make(60.0)
+@pytest.mark.parametrize("heading", [60.0, -135.0])
+def test_the_standing_cog_target_at_any_heading_is_over_the_middle_of_the_soles(make, g1, heading):
+    # (the sole centre's offset from the sole frame was added along world x: 35 mm off at heading 60°)
+    robot, locomotion = make(heading)
     out = locomotion.update(robot.estimate(0.0), NO_PUSH)
     middle = 0.5 * (robot.sole_centre("left") + robot.sole_centre("right"))
     np.testing.assert_allclose(out.com.position[:2], middle, atol=1e-9)
+    level = make()[1].update(SyntheticRobot(g1).estimate(0.0), NO_PUSH)
+    assert out.com.position[2] == pytest.approx(level.com.position[2], abs=1e-9)
 
 
 # --- what the seeded closed-loop trials of tests/test_stepping.py found, as decisions --------------------
