@@ -10,6 +10,7 @@ from wbc_push.estimation import (
     CogKalmanFilter,
     ContactDetector,
     JointTorqueWrenchObserver,
+    StateEstimator,
     ground_wrench_from_ankle_ft,
     quat_wxyz_to_matrix,
     zmp_from_foot_wrenches,
@@ -195,17 +196,30 @@ def test_contact_hysteresis():
         ContactDetector(("left",), on_force=10.0, off_force=20.0)
 
 
-def _standing_closed_loop(g1, tasks, seconds: float = 0.6):
-    """The G1 standing under the full controller in MuJoCo for `seconds`: (simulation, controller)."""
+def _standing_closed_loop(g1, tasks, seconds: float = 0.6, states: list | None = None):
+    """The G1 standing under the full controller in MuJoCo for `seconds`: (simulation, controller). Every
+    reading the controller got is appended to `states`."""
     from wbc_push.controller import PushRecoveryController
     from wbc_push.sim.simulation import Simulation
 
     sim = Simulation(g1, tasks.sim)
     ctrl = PushRecoveryController(g1, tasks.controller, sim.control_period)
     while sim.time < seconds:
-        sim.apply(ctrl.step(sim.read_state()))
+        state = sim.read_state()
+        if states is not None:
+            states.append(state)
+        sim.apply(ctrl.step(state))
         sim.step()
     return sim, ctrl
+
+
+def _estimator(g1, ctrl, config, states):
+    """A new `StateEstimator` with `config`, given the readings `states` (standing: no planned ZMP rate, no
+    lifted foot, what the controller passed it)."""
+    estimator = StateEstimator(g1, config, ctrl.control_period, ctrl.qp.contact_frames, ctrl.qp.orientation_frames)
+    for state in states:
+        estimator.update(state)
+    return estimator
 
 
 def test_state_estimate_tracks_truth_in_closed_loop(g1, tasks):
@@ -264,7 +278,8 @@ def test_a_tilted_foot_does_not_anchor_the_base_while_the_other_is_flat(g1, task
     import copy
     import dataclasses
 
-    sim, ctrl = _standing_closed_loop(g1, tasks)
+    states = []
+    sim, ctrl = _standing_closed_loop(g1, tasks, states=states)
     state = sim.read_state()
     roll = g1.joint_names.index("left_ankle_roll_joint")
     tilted_q = state.q.copy()
@@ -273,39 +288,72 @@ def test_a_tilted_foot_does_not_anchor_the_base_while_the_other_is_flat(g1, task
     tilted = copy.deepcopy(ctrl.estimator).update(dataclasses.replace(state, q=tilted_q))
     # the base stays where the flat right foot says, not halfway to the rolled left sole frame
     assert np.linalg.norm(tilted.q[:3] - flat.q[:3]) < 5e-4
-    loose = copy.deepcopy(ctrl.estimator)
-    loose._flat_cosine = -1.0                    # every foot counts as flat: the rolled one pulls the base
-    loose.config = dataclasses.replace(loose.config, slip_tolerance=1.0)   # (and no slip re-anchoring)
+    # The same readings into an estimator for which every foot counts as flat (anchor_max_tilt π) and that never
+    # re-anchors a slide: the rolled foot pulls the base.
+    loose = _estimator(g1, ctrl, dataclasses.replace(tasks.estimation, anchor_max_tilt=np.pi, slip_tolerance=1.0),
+                       states)
+    np.testing.assert_array_equal(loose.anchors, ctrl.estimator.anchors)     # the same estimator until now
     moved = loose.update(dataclasses.replace(state, q=tilted_q))
     assert np.linalg.norm(moved.q[:3] - flat.q[:3]) > 2e-3
 
 
-def test_a_foot_that_slid_under_load_is_re_anchored_from_the_other(g1, tasks):
+def _sideways_load(g1, state, foot: str, force: float, ticks: int, period: float) -> list:
+    """`ticks` readings of the robot as in `state`, one control period apart, with the joint torques of a
+    horizontal force `force` (N, along the sole's x) on `foot`'s sole added: J_aᵀ f = M_a v̇ + h_a − τ, so
+    τ − J_aᵀ Δf reads as Δf more on that foot (the normal force, hence the load, unchanged)."""
+    import dataclasses
+
+    q = standing_configuration(g1)
+    q[7:] = state.q
+    frame = next(f.sole_frame for f in g1.feet if f.name == foot)
+    terms = compute_model_terms(g1.model, None, q, np.zeros(g1.model.nv), (frame,), ())
+    tau = state.tau - terms.contacts[frame].jacobian[:, 6:].T @ np.array([force, 0.0, 0.0, 0.0, 0.0, 0.0])
+    return [dataclasses.replace(state, t=state.t + k * period, tau=tau) for k in range(ticks)]
+
+
+@pytest.mark.parametrize("pushed", ["left", "right"])
+def test_a_foot_that_slid_under_load_is_re_anchored_from_the_other(g1, tasks, pushed):
     """Both feet loaded, the anchors must agree with the legs' measured sole-to-sole vector: a foot found
     off by more than the slip tolerance slid, the one nearer its friction limit, and is re-anchored from the
-    other."""
+    other. The left anchor is believed 11 mm from where it is; the foot that carries a horizontal load (0.3 of
+    its normal force, from the joint torques, for 0.1 s) is the one moved: the left one back where it is, or
+    the right one along with the left's error (the sole-to-sole vector is right either way)."""
     import copy
 
     sim, ctrl = _standing_closed_loop(g1, tasks)
     state = sim.read_state()
-    truth = copy.deepcopy(ctrl.estimator).update(state)
-    slipped = copy.deepcopy(ctrl.estimator)
-    slipped._friction_use, slipped._last_slip = [0.5, 0.1], None   # the left foot is nearer its friction limit
-    slipped.anchors[0, :2] += [0.0, 0.011]                # and is believed 11 mm from where it is
-    est = slipped.update(state)
-    assert est.sole_positions["left"][:2] == pytest.approx(truth.sole_positions["left"][:2], abs=5e-4)
-    assert est.q[:3] == pytest.approx(truth.q[:3], abs=5e-4)
+    fz = ctrl.last_info.estimate.foot_wrenches[[f.name for f in g1.feet].index(pushed), 2]
+    readings = _sideways_load(g1, state, pushed, 0.3 * fz, 50, ctrl.control_period)
+    truth = copy.deepcopy(ctrl.estimator)
+    for reading in readings[:-1]:
+        truth.update(reading)
+    slipped = copy.deepcopy(truth)
+    before = {f: truth.anchors[i, :2].copy() for i, f in enumerate(truth.feet)}
+    error = np.array([0.0, 0.011])
+    slipped.anchors[0, :2] += error                       # the left foot believed 11 mm from where it is
+    est, reference = slipped.update(readings[-1]), truth.update(readings[-1])
+    if pushed == "left":                                  # the left foot slid: back where the right one says
+        assert est.sole_positions["left"][:2] == pytest.approx(reference.sole_positions["left"][:2], abs=5e-4)
+        assert est.sole_positions["right"][:2] == pytest.approx(before["right"], abs=1e-9)
+        assert est.q[:3] == pytest.approx(reference.q[:3], abs=5e-4)
+    else:                                                 # the right foot slid: it follows the left's anchor
+        assert est.sole_positions["left"][:2] == pytest.approx(before["left"] + error, abs=1e-9)
+        assert est.sole_positions["right"][:2] == pytest.approx(reference.sole_positions["right"][:2] + error,
+                                                                abs=5e-4)
     small = copy.deepcopy(ctrl.estimator)
     small.anchors[0, :2] += [0.0, 0.5 * tasks.estimation.slip_tolerance]   # within the tolerance: kept
     kept = small.update(state)
+    truth = copy.deepcopy(ctrl.estimator).update(state)
     assert kept.sole_positions["left"][1] == pytest.approx(truth.sole_positions["left"][1]
                                                            + 0.5 * tasks.estimation.slip_tolerance, abs=1e-6)
 
 
+@pytest.mark.slow
 def test_a_foot_that_slides_during_a_noisy_push_is_the_one_re_anchored(g1, tasks):
     """A 45° push (0.2 m/s, sensor noise on) slides the unloaded right foot ~7 mm. Which foot slid is judged
     from the friction use low-pass filtered over ticks: one tick's noisy ratio picked the left foot here, and
-    the COG estimate kept a 7 mm error for good."""
+    the COG estimate kept a 7 mm error for good. (One seed's trial; the decision, which foot slid, is
+    test_a_foot_that_slid_under_load_is_re_anchored_from_the_other.)"""
     from wbc_push.sim.trial import PushRequest, TrialRun, TrialSpec
 
     spec = TrialSpec(push=PushRequest("pelvis", 45.0, 0.2, 0.1), seed=0, noise=True)

@@ -65,6 +65,12 @@ class SyntheticRobot:
         c = self.terms.com[:2] if position is None else np.asarray(position)[:2]
         self.set_cog(c, OMEGA * (np.asarray(xi)[:2] - c))
 
+    def fall_about(self, zmp: np.ndarray, dt: float) -> None:
+        """Advance the COG state by `dt` as the LIPM about `zmp`, c̈ = ω² (c − p) (ξ diverges from p)."""
+        c, v, p = self.cog[:, 0], self.cog[:, 1], np.asarray(zmp)[:2]
+        ch, sh = math.cosh(OMEGA * dt), math.sinh(OMEGA * dt)
+        self.set_cog(p + (c - p) * ch + v / OMEGA * sh, (c - p) * OMEGA * sh + v * ch, p)
+
     def sole_centre(self, foot: str) -> np.ndarray:
         spec = next(f for f in self.robot.feet if f.name == foot)
         return self.soles[foot][:2] + self.heading[:2, :2] @ sole_centre(spec)
@@ -99,9 +105,10 @@ def make(g1, tasks):
 
 
 def _run(robot: SyntheticRobot, locomotion: Locomotion, start: int, ticks: int, push: PushState = NO_PUSH,
-         follow: bool = True, cog: bool = False, until=None) -> list[tuple[float, LocomotionOutput]]:
+         follow: bool = True, cog: bool = False, until=None, fall: bool = False
+         ) -> list[tuple[float, LocomotionOutput]]:
     """`ticks` updates from tick `start` (t = k·PERIOD); returns (t, output) per tick. `until(t, out)` stops
-    early (after that tick)."""
+    early (after that tick). With `fall`, on one foot the COG falls about its sole centre (the LIPM)."""
     outputs = []
     for k in range(start, start + ticks):
         t = k * PERIOD
@@ -109,6 +116,8 @@ def _run(robot: SyntheticRobot, locomotion: Locomotion, start: int, ticks: int, 
         outputs.append((t, out))
         if follow:
             robot.follow(out, cog)
+        if fall and len(out.stance) == 1:
+            robot.fall_about(robot.sole_centre(out.stance[0]), PERIOD)
         if until is not None and until(t, out):
             break
     return outputs
@@ -513,3 +522,33 @@ def test_a_walking_capture_step_after_the_push_state_cleared_needs_the_push_memo
         assert step.swing == last.swing.foot
     else:
         assert steps == [] and all(o.mode is Mode.WALK for _, o, _, _ in outputs)
+
+
+def test_a_walk_resumes_from_a_wide_stance_only_once_the_far_foot_has_stepped_in(make, tasks):
+    """A side push while walking: its capture step lands wider than `resume_max_width_m`. At rest, the foot
+    farther from ξ steps in first (to the gait's width at least), then the walk resumes."""
+    robot, locomotion = make()
+    st, g = tasks.stepping, tasks.gait
+    k, last = _walk_to(robot, locomotion, 4, 0.2)
+    side = lateral_sign(last.swing.foot)
+    push = PushState(True, 90.0 * side, PushClass.SIDE, 0.06, k * PERIOD)
+    outputs = _pushed_walk(robot, locomotion, k, push, np.array([0.0, side * 0.5]), 200,
+                           until=lambda o: o.mode is Mode.CAPTURE_STEP)
+    k = round(outputs[-1][0] / PERIOD) + 1
+    outputs = _run(robot, locomotion, k, 400, until=lambda t, o: o.mode is not Mode.CAPTURE_STEP, fall=True)
+    (step,) = locomotion.capture_steps
+    assert step.reason == "side push while walking" and outputs[-1][1].mode is Mode.RESUME
+    width = abs(_in_heading_frame(robot, robot.sole_centre("left") - robot.sole_centre("right"))[1])
+    assert width > st.resume_max_width
+    t_land, out = outputs[-1]
+    robot.set_cog(out.com.position, np.zeros(2))
+    k = round(t_land / PERIOD) + 1
+    outputs = _run(robot, locomotion, k, 2000, until=lambda t, o: o.mode is Mode.WALK)
+    assert outputs[-1][1].mode is Mode.WALK
+    far = locomotion.capture_steps[1]
+    assert far.reason == FAR_FOOT_REASON and far.swing == step.stance
+    assert st.far_foot_after - 1e-9 <= far.start_time - (step.start_time + step.duration) < st.far_foot_after + PERIOD
+    width = abs(_in_heading_frame(robot, robot.sole_centre("left") - robot.sole_centre("right"))[1])
+    assert g.step_width - 1e-6 <= width <= st.resume_max_width
+    # the walk starts only after the far foot's landing and rest_time_s at rest
+    assert outputs[-1][0] - (far.start_time + far.duration) >= st.rest_time - 1e-9

@@ -145,7 +145,10 @@ def test_a_walking_back_push_lengthens_the_step(g1, tasks):
     assert result.metrics["step_extension_m"] > 0.02
 
 
+@pytest.mark.slow
 def test_a_small_swing_side_push_late_in_a_walking_step_leaves_the_walk_to_the_pattern(g1, tasks):
+    # One trial at one tuned push (and seed): slow. The decision, on synthetic estimates, in test_locomotion.py:
+    # test_a_walking_push_that_moves_the_capture_step_less_than_the_replan_tolerance_is_left_to_the_pattern
     # The pattern's own capture point runs ahead of its next footstep: compared with that footstep, a capture
     # step from the pushed state looked 8 cm off for a push of 0.08 m/s and stopped the walk (then fell in
     # the resumed walk). Compared with the capture step from the pattern's state, the push moves it ~4 cm.
@@ -158,7 +161,10 @@ def test_a_small_swing_side_push_late_in_a_walking_step_leaves_the_walk_to_the_p
     assert run.controller.locomotion.capture_steps == []
 
 
+@pytest.mark.slow
 def test_a_stance_side_walking_push_moves_the_next_landing_toward_it(g1, tasks):
+    # One trial at one tuned push (and seed): slow. The decision, on synthetic estimates, in test_locomotion.py:
+    # test_a_sideways_dcm_error_moves_the_walking_landing_within_the_legs_band
     # Pushed toward the stance foot early in its single support (0.1 m/s, sensor noise), the capture point
     # stays inside that foot, so no capture step starts; the planned landing then left the COG to drift out
     # over the other foot's outer edge a step later, and the robot fell (the walking envelope's weak cells).
@@ -181,7 +187,10 @@ def test_a_stance_side_walking_push_moves_the_next_landing_toward_it(g1, tasks):
         assert st.min_width - g.step_width - 1e-9 <= outward <= st.max_width - g.step_width + 1e-9
 
 
+@pytest.mark.slow
 def test_the_far_foot_follows_a_long_standing_capture_step(g1, tasks):
+    # One trial at one tuned push (and seed): slow. The decision, on synthetic estimates, in test_locomotion.py:
+    # test_after_a_long_standing_step_the_far_foot_steps_in_and_the_cog_target_recentres
     # Pushed forward at 0.6 m/s (82 % of the 1-step bound), the first capture step lands at the step limit.
     # Left behind, the rear foot rocked onto its toe, was dragged and the robot fell back; now it steps too.
     # (With sensor noise, seed 1: an impact during that step read the stance foot off for a tick, and the base
@@ -199,7 +208,10 @@ def test_the_far_foot_follows_a_long_standing_capture_step(g1, tasks):
     assert abs(soles[0, 0] - soles[1, 0]) <= tasks.stepping.far_foot_beyond   # ends with the feet side by side
 
 
+@pytest.mark.slow
 def test_a_walk_whose_foot_lands_beside_its_plan_moves_the_rest_of_the_walk(g1, tasks):
+    # One trial at one tuned push (and seed): slow. The decision, on synthetic estimates, in test_locomotion.py:
+    # test_a_walking_foot_that_lands_off_its_plan_moves_the_rest_of_the_walk_under_it
     # Pushed toward the stance foot at the start of the right single support (0.075 m/s, sensor noise, seed 1),
     # the step adjustments moved the last steps 17 cm outward and the last stance foot landed 2 cm inside its
     # planned place; the ZMP reference stayed on the plan, at the edge of the G1's narrow sole, the COG came to
@@ -218,7 +230,10 @@ def test_a_walk_whose_foot_lands_beside_its_plan_moves_the_rest_of_the_walk(g1, 
     assert corrections and all(math.hypot(*a.delta) > tasks.gait.landing_tolerance for a in corrections)
 
 
+@pytest.mark.slow
 def test_a_walk_resumes_from_a_wide_stance_only_once_the_far_foot_has_stepped_in(g1, tasks):
+    # One trial at one tuned push (and seed): slow. The resume, on synthetic estimates, in test_locomotion.py:
+    # test_a_push_while_walking_steps_resumes_after_the_landing_and_walks_on_once_at_rest
     # Pushed toward the stance foot at the start of the right single support (0.075 m/s, sensor noise, seed 0),
     # the capture step that replaced the next swing left the sole centres 29 cm apart. The left ankle roll
     # reached its limit with the COG 3 cm short of the right foot, the resumed walk's first swing diverged
@@ -245,7 +260,10 @@ def test_a_walk_resumes_from_a_wide_stance_only_once_the_far_foot_has_stepped_in
     assert widths and widths[0] <= tasks.stepping.resume_max_width
 
 
+@pytest.mark.slow
 def test_after_its_last_capture_step_the_robot_stands_over_the_middle_of_its_feet(g1, tasks):
+    # One trial at one tuned push (and seed): slow. The decision, on synthetic estimates, in test_locomotion.py:
+    # test_after_a_long_standing_step_the_far_foot_steps_in_and_the_cog_target_recentres
     # Pushed back at 0.75 m/s (sensor noise, seed 2), four capture steps took it 1.2 m back; the last landing
     # left the COG target over the left foot, the right foot unloaded, and the robot tipped out over the left
     # sole's outer edge 2.3 s later. The target now moves to the middle of the feet once the feet are side by side.
@@ -260,21 +278,58 @@ def test_after_its_last_capture_step_the_robot_stands_over_the_middle_of_its_fee
     assert abs(run.sim.true_com()[1] - feet[:, 1].mean()) < 0.02   # sideways (the push and steps run along x)
 
 
-def test_a_walk_resumed_after_a_long_capture_step_does_not_lunge(g1, tasks):
-    # Pushed forward at the start of the left single support (0.329 m/s, 45 % of the 1-step bound, noise,
-    # seed 2): the capture step landed 0.4 m ahead of the rear foot, and the resumed walk's first step carried
-    # that foot 0.58 m, landed short, and the walk drifted sideways into false side-push steps and a fall.
+@pytest.fixture(scope="module")
+def resumed_walk(g1, tasks):
+    """Pushed forward (0°: toward the heading, from behind) at the start of the left single support
+    (0.329 m/s, 45 % of the 1-step bound, noise, seed 2): the capture step landed 0.4 m ahead of the rear foot,
+    and the resumed walk's first step carried that foot 0.58 m, landed short, and the walk drifted sideways into
+    false side-push steps and a fall. (run, result, the push class at detection, the resumed walk's pattern)"""
     from wbc_push.sim.trial import PushRequest, TrialRun, TrialSpec
+
+    seen = {}
+
+    def on_tick(sim) -> None:
+        info, locomotion = run.controller.last_info, run.controller.locomotion
+        if info is not None and info.sensing.push.pushed:
+            seen.setdefault("detected", info.sensing.push.push_class)
+        if locomotion.capture_steps and locomotion.gait is not None:
+            seen.setdefault("resumed", locomotion.gait.pattern)
 
     spec = TrialSpec(gait="walk", steps=6, phase=0.0, push=PushRequest("pelvis", 0.0, 0.3289, 0.1), seed=2,
                      noise=True)
-    run = TrialRun(spec, g1, tasks, metrics=False)
+    run = TrialRun(spec, g1, tasks, metrics=False, on_tick=on_tick)
     result = run.finish()
+    return run, result, seen.get("detected"), seen.get("resumed")
+
+
+@pytest.mark.slow
+def test_a_walk_resumed_after_a_long_capture_step_does_not_lunge(resumed_walk, tasks):
+    # One trial at one tuned push and seed: slow. The resume decision, on synthetic estimates, in
+    # test_locomotion.py: test_a_push_while_walking_steps_resumes_after_the_landing_and_walks_on_once_at_rest
+    from wbc_push.cmp import PushClass
+
+    run, result, detected, resumed = resumed_walk
     assert result.recovered and not result.fell
-    assert [s.reason for s in run.controller.locomotion.capture_steps] == ["front push while walking"]
+    assert detected is PushClass.BACK                      # pushed toward the heading: from behind
+    (step,) = run.controller.locomotion.capture_steps      # one step, in place of the walking swing
+    assert step.planned_centre is not None and step.reason.endswith(" push while walking")
+    first = next(p for p in resumed.phases if p.swing is not None)
+    assert first.swing_to[0] - first.swing_from[0] <= 2.0 * tasks.gait.step_length + 1e-6   # at most a stride
 
 
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="the push monitor re-reads a held push's direction from CMP − ZMP after the "
+                   "push has ended: the rebound reads 'front', and the capture step 20 ms after the push takes that "
+                   "class (cmp.PushMonitor.update, locomotion._walking_capture_step)")
+def test_the_capture_step_of_a_walking_push_from_behind_is_a_back_push(resumed_walk):
+    run = resumed_walk[0]
+    assert [s.reason for s in run.controller.locomotion.capture_steps] == ["back push while walking"]
+
+
+@pytest.mark.slow
 def test_a_slow_walk_steps_when_the_capture_point_leaves_the_stance_foot_after_the_push_ended():
+    # One trial at one tuned push (and seed): slow. The decision, on synthetic estimates, in test_locomotion.py:
+    # test_a_walking_capture_step_after_the_push_state_cleared_needs_the_push_memory
     # The paper's slow walk (4 s single support), pushed forward at twice the paper's size: CMP − ZMP falls back
     # under the release threshold as the 0.15 s push ends, and the capture point crossed the toe only after
     # that. Requiring the push state then left the walk's extension as the only answer: no capture step
