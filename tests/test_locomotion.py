@@ -278,6 +278,24 @@ def _walk_to(robot, locomotion, n_steps: int, swing_share: float) -> tuple[int, 
     return k + lead, outputs[-1][1]
 
 
+def _pushed_walk(robot, locomotion, k: int, push: PushState, kick: np.ndarray, ticks: int,
+                 until=None) -> list[tuple[float, LocomotionOutput, bool, np.ndarray]]:
+    """Walk on with the estimate `kick` (m/s) faster than the pattern (the COG on its reference otherwise),
+    under `push`; per tick (t, output, whether ξ was outside the support: the step trigger running, the
+    estimate's ξ)."""
+    outputs = []
+    for j in range(k, k + ticks):
+        est = robot.estimate(j * PERIOD)
+        out = locomotion.update(est, push)
+        xi = est.com[:2] + est.com_velocity[:2] / OMEGA
+        outputs.append((j * PERIOD, out, locomotion.flags().stepping_soon, xi))
+        robot.follow(out, cog=True)
+        robot.cog[:, 1] += kick
+        if until is not None and until(out):
+            break
+    return outputs
+
+
 def test_a_push_while_walking_steps_resumes_after_the_landing_and_walks_on_once_at_rest(make, tasks):
     robot, locomotion = make()
     st = tasks.stepping
@@ -286,17 +304,11 @@ def test_a_push_while_walking_steps_resumes_after_the_landing_and_walks_on_once_
     planned = locomotion.gait.pattern.footsteps[0].position
     # pushed from behind: the estimate runs 0.5 m/s ahead of the pattern, ξ 13 cm ahead of the plan's
     push = PushState(True, 0.0, PushClass.BACK, 0.06, k * PERIOD)
-    outputs = []
-    for j in range(k, k + 100):
-        out = locomotion.update(robot.estimate(j * PERIOD), push)
-        outputs.append((j * PERIOD, out, locomotion.flags().stepping_soon))
-        robot.follow(out, cog=True)
-        robot.cog[:, 1] += [0.5, 0.0]
-        if out.mode is Mode.CAPTURE_STEP:
-            break
-    t_step, out, _ = outputs[-1]
-    out_since = next(t for t, _, soon in outputs if soon)
-    assert all(o.mode is Mode.WALK for _, o, _ in outputs[:-1])
+    outputs = _pushed_walk(robot, locomotion, k, push, np.array([0.5, 0.0]), 100,
+                           until=lambda o: o.mode is Mode.CAPTURE_STEP)
+    t_step, out, _, _ = outputs[-1]
+    out_since = next(t for t, _, soon, _ in outputs if soon)
+    assert all(o.mode is Mode.WALK for _, o, _, _ in outputs[:-1])
     assert out.mode is Mode.CAPTURE_STEP and st.trigger_time - 1e-9 <= t_step - out_since < st.trigger_time + PERIOD
     step = out.capture
     assert step.reason == "back push while walking"
@@ -432,24 +444,6 @@ def test_a_walking_foot_that_lands_off_its_plan_moves_the_rest_of_the_walk_under
         assert zmp == pytest.approx(centre, abs=1e-6)            # under the foot where it is
     else:
         assert zmp == pytest.approx(centre - moved[:2], abs=1e-6)  # where it was planned, within the tolerance
-
-
-def _pushed_walk(robot, locomotion, k: int, push: PushState, kick: np.ndarray, ticks: int,
-                 until=None) -> list[tuple[float, LocomotionOutput, bool, np.ndarray]]:
-    """Walk on with the estimate `kick` (m/s) faster than the pattern (the COG on its reference otherwise),
-    under `push`; per tick (t, output, whether ξ was outside the support: the step trigger running, the
-    estimate's ξ)."""
-    outputs = []
-    for j in range(k, k + ticks):
-        est = robot.estimate(j * PERIOD)
-        out = locomotion.update(est, push)
-        xi = est.com[:2] + est.com_velocity[:2] / OMEGA
-        outputs.append((j * PERIOD, out, locomotion.flags().stepping_soon, xi))
-        robot.follow(out, cog=True)
-        robot.cog[:, 1] += kick
-        if until is not None and until(out):
-            break
-    return outputs
 
 
 @pytest.mark.parametrize(("kick", "steps"), [(0.1, False), (0.5, True)])
