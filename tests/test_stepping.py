@@ -318,9 +318,6 @@ def test_a_walk_resumed_after_a_long_capture_step_does_not_lunge(resumed_walk, t
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the push monitor re-reads a held push's direction from CMP − ZMP after the "
-                   "push has ended: the rebound reads 'front', and the capture step 20 ms after the push takes that "
-                   "class (cmp.PushMonitor.update, locomotion._walking_capture_step)")
 def test_the_capture_step_of_a_walking_push_from_behind_is_a_back_push(resumed_walk):
     run = resumed_walk[0]
     assert [s.reason for s in run.controller.locomotion.capture_steps] == ["back push while walking"]

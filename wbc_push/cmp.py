@@ -76,7 +76,9 @@ class PushMonitor:
     """Eq. (8): pushed while ‖CMP − ZMP‖ ≥ threshold, with hysteresis and a minimum duration.
 
     The push is declared once the separation has stayed above `threshold` for `min_duration` s, and
-    released once it has stayed below `release_threshold` for `min_duration` s.
+    released once it has stayed below `release_threshold` for `min_duration` s. Its direction (the angle of
+    ZMP − CMP) is the one at its largest separation so far: the rebound after a push ends points the other
+    way, more weakly, and does not relabel it.
     """
 
     def __init__(self, threshold: float, release_threshold: float, min_duration: float,
@@ -92,6 +94,7 @@ class PushMonitor:
         self._candidate_since: float | None = None
         self._since: float | None = None
         self._direction: float | None = None
+        self._peak = 0.0              # the largest separation of the push held now: its direction is the push's
         self.detections = 0
 
     def set_thresholds(self, threshold: float, release_threshold: float) -> None:
@@ -118,12 +121,13 @@ class PushMonitor:
                 self._candidate_since = None
                 if self.pushed:
                     self.detections += 1
-                    self._since = t
+                    self._since, self._peak = t, 0.0
                 else:
                     self._since, self._direction = None, None
         else:
             self._candidate_since = None
-        if self.pushed and separation >= self.release_threshold:
+        if self.pushed and separation >= max(self.release_threshold, self._peak):
+            self._peak = separation
             direction = math.degrees(math.atan2(-delta[1], -delta[0])) - heading_deg
             self._direction = direction - 360.0 if direction > 180.0 else direction + 360.0 if direction <= -180.0 \
                 else direction
