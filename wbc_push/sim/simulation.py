@@ -12,7 +12,7 @@ import math
 import mujoco
 import numpy as np
 
-from wbc_push.robot import RobotSpec, standing_configuration
+from wbc_push.robot import RobotSpec, sole_centre, standing_configuration
 from wbc_push.sim.pose import StartPose
 from wbc_push.sim.world import build_world
 from wbc_push.taskfile import SensorNoise, SimConfig, TrialConfig, load_tasks
@@ -65,8 +65,7 @@ class Simulation:
         self._non_foot_floor_pair = np.zeros((ngeom, ngeom), dtype=bool)
         self._non_foot_floor_pair[floor, :] = self._non_foot_floor_pair[:, floor] = not_foot
         self._non_foot_floor_pair = self._non_foot_floor_pair.ravel()
-        self._sole_centres = np.array([foot.sole_offset + np.array([*foot.sole_polygon.mean(axis=0), 0.0])
-                                       for foot in robot.feet])
+        self._sole_centres = np.array([foot.sole_offset + np.array([*sole_centre(foot), 0.0]) for foot in robot.feet])
         adr, names = self.index.sensor_adr, robot.joint_names
         self._q_adr = np.array([adr[f"{n}_pos"] for n in names])
         self._dq_adr = np.array([adr[f"{n}_vel"] for n in names])
