@@ -51,7 +51,7 @@ def test_unknown_solver_error_lists_allowed(tmp_path):
         load_tasks(str(path))
 
 
-CONTROLLER_TABLES = ("wbc", "estimation", "push_monitor", "regulator", "gait", "stepping")
+CONTROLLER_TABLES = ("wbc", "estimation", "push_monitor", "regulator", "gait", "stepping", "stream")
 
 
 def _controller_only_text() -> str:

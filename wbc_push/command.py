@@ -33,8 +33,21 @@ def integrate_command(robot: RobotSpec, q: np.ndarray, dq: np.ndarray, accelerat
                         tau, safe=False)
 
 
-def hold_command(robot: RobotSpec, q: np.ndarray, tau: np.ndarray) -> JointCommand:
-    """The safe command: hold the measured posture `q` (the nominal one where `q` is not finite) with the
-    joint PD at zero velocity, with the feed-forward torque `tau`."""
-    q = q if np.all(np.isfinite(q)) else robot.q_standing
-    return clip_command(robot, q, np.zeros(robot.n_joints), tau, safe=True)
+def _usable(values: object, n: int) -> np.ndarray | None:
+    """`values` as a float array of n finite entries, or None when it is not one."""
+    try:
+        arr = np.asarray(values, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    return arr if arr.shape == (n,) and bool(np.isfinite(arr).all()) else None
+
+
+def hold_command(robot: RobotSpec, q: object, tau: object) -> JointCommand:
+    """The safe command: hold the posture `q` with the joint PD at zero velocity, with the feed-forward torque
+    `tau`. It has the robot file's shapes and limits whatever `q` and `tau` are: a `q` that is not n_joints
+    finite numbers is replaced by the nominal posture, such a `tau` by zero torque."""
+    n = robot.n_joints
+    held = _usable(q, n)
+    torque = _usable(tau, n)
+    return clip_command(robot, robot.q_standing if held is None else held, np.zeros(n),
+                        np.zeros(n) if torque is None else torque, safe=True)

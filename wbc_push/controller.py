@@ -5,14 +5,17 @@
 
 Each stage returns a frozen dataclass; what a tick needs from the last one (the planned ZMP rate, the
 lifted feet, whether a walk plays or a step is coming) is passed explicitly. No I/O, no clock (time comes
-in `RobotState.t`), no simulator truth. Bad input, a failed QP or a bug inside never reaches the motors: the
-robot gets the safe command (hold the measured posture with the joint PD, keep the last good feed-forward
-torque), the event is counted in `stats` and logged.
+in `RobotState.t`), no simulator truth. Every sample is checked at the door first (`wbc_push.validation`:
+types, shapes, finiteness, the IMU quaternion, the time step). Bad input, a failed QP or a bug inside never
+reaches the motors: the robot gets the safe command (hold the last accepted measured posture with the joint
+PD, keep the last good feed-forward torque), the event is counted in `stats` and logged. After a stream
+interruption or an exception inside a tick, the next good sample starts the stages afresh (`stats` stay).
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -27,6 +30,7 @@ from wbc_push.regulator import Regulation, RegulatorStage, rotation_roll_pitch
 from wbc_push.robot import RobotSpec
 from wbc_push.taskfile import ControllerConfig
 from wbc_push.types import JointCommand, RobotState
+from wbc_push.validation import INTERRUPTION, STALE, RejectedSampleError, StreamClock, checked_state
 from wbc_push.wbc.qp import WbcSolution, WholeBodyQP
 
 log = logging.getLogger("wbc_push.controller")
@@ -38,11 +42,15 @@ STAGES = ("model_terms", "estimator", "push_sensing", "regulator", "locomotion",
 
 @dataclass
 class ControllerStats:
+    """What the controller's ticks came to; every safe command is counted under its reason."""
+
     ticks: int = 0
     qp_failures: int = 0
-    invalid_inputs: int = 0
-    stale_inputs: int = 0
+    invalid_inputs: int = 0       # a sample of the wrong type, shape or dtype, not finite, or not a rotation
+    stale_inputs: int = 0         # a sample whose time did not move forward by a plausible step
+    stream_interruptions: int = 0  # a sample after a gap longer than stream.max_gap_s (or that far back)
     internal_errors: int = 0      # an exception inside the tick: answered with the safe command, logged
+    restarts: int = 0             # the stages started afresh (after an interruption or an internal error)
     last_status: str = ""
     failure_reasons: dict[str, int] = field(default_factory=dict)
 
@@ -87,50 +95,72 @@ class PushRecoveryController:
         self.regulator = RegulatorStage(config.regulator, config.wbc.angular_momentum_weight, period)
         self.regulator.enabled = regulator
         self.locomotion = Locomotion(robot, config.gait, config.stepping, period, stepping)
+        if not config.stream.max_gap > period:
+            raise ValueError(f"{config.path}: stream.max_gap_s ({config.stream.max_gap} s) must be longer than the "
+                             f"control period ({period:.6g} s): every sample would be a stream interruption")
+        self.clock = StreamClock(config.stream, period)
         self.reset()
 
     def reset(self) -> None:
+        """Start afresh: every stage, the stream's time base and `stats`."""
+        self._reset_stages()
+        self.clock.reset()
+        self.stats = ControllerStats()
+        self._last_tau = np.zeros(self.robot.n_joints)
+        self._held_q: np.ndarray | None = None    # the last accepted sample's q: what the safe command holds
+
+    def _reset_stages(self) -> None:
         for stage in (self.estimator, self.push_sensing, self.regulator, self.locomotion, self.qp.solver):
             stage.reset()
-        self.stats = ControllerStats()
         self.last_info: TickInfo | None = None
-        self._last_t: float | None = None
-        self._last_tau = np.zeros(self.robot.n_joints)
         self._last: WholeBodyReferences | None = None
+        self._restart = False     # set by an exception inside a tick: the next good sample resets the stages
 
     def walk(self, n_steps: int) -> None:
         """Walk `n_steps` steps forward (along the robot's heading) with the task file's gait, then stop."""
         self.locomotion.walk(n_steps)
 
     def step(self, state: RobotState) -> JointCommand:
-        """One control tick: sensor readings in, a joint command within the limits out. Whatever goes wrong
-        inside (bad input, a failed QP, a bug) gives the safe command, counted in `stats`, and logged."""
+        """One control tick: sensor readings in, a joint command within the limits out; it never raises.
+        Whatever goes wrong (bad input, a failed QP, a bug inside) gives the safe command, counted in `stats`,
+        and logged."""
         try:
             return self._tick(state)
         except Exception as exc:  # the loop must go on: a robot left without a command falls
             self.stats.internal_errors += 1
             if self.stats.internal_errors in (1, 10, 100, 1000):
-                log.exception("internal error at t=%.3f (%d so far)", state.t, self.stats.internal_errors)
+                log.exception("internal error at t=%s (%d so far)", self.clock.last_t, self.stats.internal_errors)
             self.last_info = None
-            return self._safe(state, f"internal error: {type(exc).__name__}")
+            self._restart = True     # what the stages hold after an exception is unknown: the next sample resets
+            return self._safe(f"internal error: {type(exc).__name__}")
 
     def _tick(self, state: RobotState) -> JointCommand:
         start = time.perf_counter()
         self.stats.ticks += 1
-        if not state.is_finite():
-            self.stats.invalid_inputs += 1
-            return self._safe(state, "non-finite sensor data")
-        if self._last_t is not None and state.t <= self._last_t:
-            self.stats.stale_inputs += 1
-            return self._safe(state, "stale sensor data (time did not advance)")
-        self._last_t = state.t
-        last, feet = self._last, self.locomotion.feet
         try:
-            est = self.estimator.update(state, None if last is None else last.zmp_rate,
-                                        () if last is None else last.lifted(feet))
-        except ValueError as exc:
-            self.stats.invalid_inputs += 1
-            return self._safe(state, f"invalid sensor data: {exc}")
+            state = checked_state(state, self.robot, self.config.stream)
+            restart = self.clock.advance(state.t)
+        except RejectedSampleError as rejected:
+            if rejected.kind == INTERRUPTION:
+                self.stats.stream_interruptions += 1
+                self._held_q = state.q        # a sample of the right form: the latest measured posture
+            elif rejected.kind == STALE:
+                self.stats.stale_inputs += 1
+            else:
+                self.stats.invalid_inputs += 1
+            return self._safe(rejected.reason, rejected.detail)
+        self._held_q = state.q
+        if restart or self._restart:
+            self._reset_stages()
+            self.stats.restarts += 1
+        last, feet = self._last, self.locomotion.feet
+        est = self.estimator.update(state, None if last is None else last.zmp_rate,
+                                    () if last is None else last.lifted(feet))
+        if not math.isfinite(float(est.cog.sum() + est.foot_wrenches.sum() + est.com_acceleration.sum())):
+            # finite readings the filters could not digest (overflow): what they hold now is of no use
+            self.stats.internal_errors += 1
+            self._restart = True
+            return self._safe("non-finite estimate")
         times = {"model_terms": self.estimator.terms_time_s}
         times["estimator"], mark = time.perf_counter() - start - times["model_terms"], time.perf_counter()
         flags = self.locomotion.flags()    # the last tick's decisions, and a walk asked for since
@@ -150,15 +180,17 @@ class PushRecoveryController:
             self._last_tau = command.tau
         else:
             self.stats.qp_failures += 1
-            command = self._safe(state, f"QP failed: {solution.status}")
+            command = self._safe(f"QP failed: {solution.status}")
         times["qp_finish"] = time.perf_counter() - mark - solution.build_time_s - solution.solve_time_s
         self._last = references
         self.last_info = TickInfo(est, sensing, regulation, motion, references, solution,
                                   time.perf_counter() - start, times)
         return command
 
-    def _safe(self, state: RobotState, reason: str) -> JointCommand:
-        self.stats.failure_reasons[reason] = self.stats.failure_reasons.get(reason, 0) + 1
-        if self.stats.failure_reasons[reason] in (1, 10, 100, 1000):
-            log.warning("safe command at t=%.3f: %s (%d so far)", state.t, reason, self.stats.failure_reasons[reason])
-        return hold_command(self.robot, state.q, self._last_tau)
+    def _safe(self, reason: str, detail: str = "") -> JointCommand:
+        """The safe command, counted under `reason` (a fixed string; `detail` only goes to the log)."""
+        count = self.stats.failure_reasons[reason] = self.stats.failure_reasons.get(reason, 0) + 1
+        if count in (1, 10, 100, 1000):
+            log.warning("safe command at t=%s: %s%s (%d so far)", self.clock.last_t, reason,
+                        f" ({detail})" if detail else "", count)
+        return hold_command(self.robot, self._held_q, self._last_tau)

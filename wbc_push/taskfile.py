@@ -1,7 +1,7 @@
 """Task files (`wbc_push/tasks/<name>.toml`, or a path): the controller's settings, and an experiment's.
 
 A task file holds the controller's tables (`[wbc]`, `[estimation]`, `[push_monitor]`, `[regulator]`,
-`[gait]`, `[stepping]`: `ControllerConfig`, all a deployment needs, `load_controller_config`) and an
+`[gait]`, `[stepping]`, `[stream]`: `ControllerConfig`, all a deployment needs, `load_controller_config`) and an
 experiment's (`[sim]`, `[trial]`, `[fall]`, with the controller's: `TaskConfig`, `load_tasks`), plus tables
 that only some commands read (`EXPERIMENT_TABLES`: `[demo]`, `[reproduce]`, read through `task_table`).
 A file may start with `extends = "<name>"` (a shipped task file) or `extends = "<path>.toml"` (relative to
@@ -194,6 +194,16 @@ class SteppingConfig:
     toe_heel_within_deg: float    # a support edge whose normal is within this of the heading is a toe or heel edge
 
 
+@dataclass(frozen=True)
+class StreamConfig:
+    """What the controller takes from the sensor stream (`wbc_push.validation`)."""
+
+    max_gap: float                # a sample this long after the last one, or this far before it, is a stream
+                                  # interruption: the safe command, then the stages start afresh
+    min_step_periods: float       # a sample less than this many control periods after the last one is rejected
+    quaternion_norm_tolerance: float   # an IMU quaternion whose norm is off 1 by more than this is not a rotation
+
+
 EXPERIMENT_TABLES: dict[str, tuple[str, ...]] = {
     # `wbc-push demo` (wbc_push.analysis.demo)
     "demo": ("dv_mps", "directions_deg", "push_duration_s", "push_body", "video_fps", "video_width", "video_height",
@@ -221,6 +231,7 @@ class ControllerConfig:
     regulator: RegulatorConfig
     gait: GaitConfig
     stepping: SteppingConfig
+    stream: StreamConfig
 
 
 @dataclass(frozen=True)
@@ -256,6 +267,10 @@ class TaskConfig:
     @property
     def stepping(self) -> SteppingConfig:
         return self.controller.stepping
+
+    @property
+    def stream(self) -> StreamConfig:
+        return self.controller.stream
 
     def with_controller(self, **tables: object) -> TaskConfig:
         """A copy with some of the controller's tables replaced (`tasks.with_controller(wbc=...)`)."""
@@ -491,9 +506,16 @@ def _stepping(root: Section) -> SteppingConfig:
     return stepping
 
 
+def _stream(root: Section) -> StreamConfig:
+    sm = root.section("stream")
+    return StreamConfig(max_gap=sm.number("max_gap_s", low=1e-4, high=10.0),
+                        min_step_periods=sm.number("min_step_periods", low=0.0, high=1.0),
+                        quaternion_norm_tolerance=sm.number("quaternion_norm_tolerance", low=0.0, high=0.5))
+
+
 def _controller(root: Section) -> ControllerConfig:
     return ControllerConfig(root.path, _wbc(root), _estimation(root), _push_monitor(root), _regulator(root),
-                            _gait(root), _stepping(root))
+                            _gait(root), _stepping(root), _stream(root))
 
 
 def _sim(root: Section) -> SimConfig:
@@ -522,8 +544,8 @@ def _fall_settings(root: Section) -> dict[str, float]:
 def load_controller_config(name_or_path: str = "default") -> ControllerConfig:
     """Load and validate the controller's tables of a task file (a shipped name, or a path).
 
-    The file needs only `[wbc]`, `[estimation]`, `[push_monitor]`, `[regulator]`, `[gait]` and `[stepping]`
-    (a deployment's file); `[sim]`, `[trial]` and `[fall]`, where present, are validated all the same."""
+    The file needs only `[wbc]`, `[estimation]`, `[push_monitor]`, `[regulator]`, `[gait]`, `[stepping]` and
+    `[stream]` (a deployment's file); `[sim]`, `[trial]` and `[fall]`, where present, are validated all the same."""
     root = read_task_file(resolve_data_file("tasks", name_or_path))
     controller = _controller(root)
     if root.has("sim"):

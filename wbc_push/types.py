@@ -6,7 +6,6 @@ named "left" (+y of the heading frame) and "right".
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,11 +40,15 @@ class RobotState:
     foot_wrenches: np.ndarray | None = None
 
     def is_finite(self) -> bool:
-        """True when every reading is finite (a sum is finite only if all its terms are)."""
-        readings = [self.q, self.dq, self.tau, self.imu_quat, self.imu_gyro, self.imu_acc]
+        """True when `t` and every reading are finite numbers (False for anything that is not a number).
+        The controller checks much more at its door (`wbc_push.validation.checked_state`)."""
+        readings = [self.t, self.q, self.dq, self.tau, self.imu_quat, self.imu_gyro, self.imu_acc]
         if self.foot_wrenches is not None:
-            readings.append(self.foot_wrenches.ravel())
-        return math.isfinite(self.t + float(np.concatenate(readings).sum()))
+            readings.append(self.foot_wrenches)
+        try:
+            return all(bool(np.isfinite(np.asarray(r, dtype=float)).all()) for r in readings)
+        except (TypeError, ValueError, OverflowError):
+            return False
 
 
 @dataclass(frozen=True)
