@@ -13,6 +13,7 @@ setting that would otherwise do nothing without a word).
 from __future__ import annotations
 
 import difflib
+import math
 import tomllib
 from collections.abc import Mapping, Sequence
 from importlib import resources
@@ -40,8 +41,18 @@ def load_toml(path: Path) -> dict[str, Any]:
             return tomllib.load(f)
     except FileNotFoundError as exc:
         raise ConfigError(path, "<file>", "an existing TOML file") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(path, "<file>", f"valid TOML ({exc})") from exc
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(path, "<file>", f"valid TOML in UTF-8 ({exc})") from exc
+    except OSError as exc:      # a folder, no permission, a name too long
+        raise ConfigError(path, "<file>", f"a readable TOML file ({exc.strerror or exc})") from exc
+
+
+def _is_file(path: Path) -> bool:
+    """Whether `path` is a file; a name the system cannot even look up (too long) is not one."""
+    try:
+        return path.is_file()
+    except OSError:
+        return False
 
 
 def data_dir(kind: str) -> Path:
@@ -67,11 +78,11 @@ def resolve_data_file(kind: str, name_or_path: str, relative_to: Path | None = N
     if candidate.suffix == ".toml":
         if relative_to is not None and not candidate.is_absolute():
             candidate = relative_to / candidate
-        if not candidate.is_file():
+        if not _is_file(candidate):
             raise ConfigError(candidate, "<file>", f"an existing {kind[:-1]} file")
         return candidate
     path = data_dir(kind) / f"{name_or_path}.toml"
-    if not path.is_file():
+    if not _is_file(path):
         raise ConfigError(path, "<file>", f"one of {shipped_names(kind)} or a path to a .toml file", name_or_path)
     return path
 
@@ -166,7 +177,7 @@ class Section:
         if key not in self.data and default is not None:
             return float(default)
         value = self.raw(key)
-        if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value):
+        if isinstance(value, bool) or not isinstance(value, int | float) or not _finite(value):
             raise ConfigError(self.file_of(key), self._key(key), "a finite number", value)
         if (low is not None and value < low) or (high is not None and value > high):
             raise ConfigError(self.file_of(key), self._key(key), f"a number in [{low}, {high}]", value)
@@ -175,8 +186,12 @@ class Section:
     def array(self, key: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
         value = self.raw(key)
         try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError) as exc:
+            # numbers only: not true/false, strings or dates (which a float conversion would take or mangle)
+            raw = np.asarray(value)
+            if raw.dtype.kind not in "iuf":
+                raise TypeError(f"dtype {raw.dtype}")
+            arr = raw.astype(float)
+        except (TypeError, ValueError, OverflowError) as exc:
             raise ConfigError(self.file_of(key), self._key(key), "an array of numbers", value) from exc
         if shape is not None and arr.shape != shape:
             raise ConfigError(self.file_of(key), self._key(key), f"an array of shape {shape}", f"shape {arr.shape}")
@@ -189,6 +204,14 @@ class Section:
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
             raise ConfigError(self.file_of(key), self._key(key), "a list of strings", value)
         return list(value)
+
+
+def _finite(value: int | float) -> bool:
+    """Whether a TOML number is finite as a float (an integer too large for one is not)."""
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
 
 
 def check_known_keys(root: Section, optional_tables: Mapping[str, Sequence[str]] | None = None) -> None:

@@ -23,6 +23,7 @@ import numpy as np
 
 from wbc_push.cmp import PushSensing, PushSensingOutput
 from wbc_push.command import hold_command, integrate_command
+from wbc_push.config import ConfigError
 from wbc_push.estimation import EstimatedState, StateEstimator
 from wbc_push.locomotion import Locomotion, LocomotionOutput
 from wbc_push.references import MomentumReference, WholeBodyReferences
@@ -95,9 +96,9 @@ class PushRecoveryController:
         self.regulator = RegulatorStage(config.regulator, config.wbc.angular_momentum_weight, period)
         self.regulator.enabled = regulator
         self.locomotion = Locomotion(robot, config.gait, config.stepping, period, stepping)
-        if not config.stream.max_gap > period:
-            raise ValueError(f"{config.path}: stream.max_gap_s ({config.stream.max_gap} s) must be longer than the "
-                             f"control period ({period:.6g} s): every sample would be a stream interruption")
+        if not config.stream.max_gap > period:   # else every sample would be a stream interruption
+            raise ConfigError(config.path, "stream.max_gap_s", f"a gap longer than the control period ({period:.6g} s)",
+                              config.stream.max_gap)
         self.clock = StreamClock(config.stream, period)
         self.reset()
 
@@ -141,6 +142,7 @@ class PushRecoveryController:
             state = checked_state(state, self.robot, self.config.stream)
             restart = self.clock.advance(state.t)
         except RejectedSampleError as rejected:
+            self.last_info = None          # nothing of this tick to show
             if rejected.kind == INTERRUPTION:
                 self.stats.stream_interruptions += 1
                 self._held_q = state.q        # a sample of the right form: the latest measured posture

@@ -89,6 +89,18 @@ class RobotSpec:
         """Pinocchio model: free-flyer base, armature from the robot file, one frame per sole."""
         return build_pinocchio_model(self)
 
+    @cached_property
+    def body_names(self) -> tuple[str, ...]:
+        """The URDF's links, in its order: the bodies a push can be applied to (the simulation's bodies)."""
+        return tuple(f.name for f in self.model.frames if f.type == pin.FrameType.BODY)
+
+
+def _is_file(path: Path) -> bool:
+    try:
+        return path.is_file()
+    except OSError:    # a name too long to look up
+        return False
+
 
 def _polygon_is_ccw_convex(poly: np.ndarray) -> bool:
     edges = np.roll(poly, -1, axis=0) - poly
@@ -106,13 +118,17 @@ def load_robot(name_or_path: str) -> RobotSpec:
     package = model_sec.string("package")
     try:
         share = package_share_dir(package)
-    except FileNotFoundError as exc:
+    except OSError as exc:     # not installed (FileNotFoundError), or a name the system cannot look up
         raise ConfigError(path, "model.package", "an installed cmeel package", package) from exc
     urdf_path = share / model_sec.string("urdf")
-    if not urdf_path.is_file():
+    if not _is_file(urdf_path):
         raise ConfigError(path, "model.urdf", f"a URDF file under {share}", model_sec.string("urdf"))
 
-    full = pin.buildModelFromUrdf(str(urdf_path), pin.JointModelFreeFlyer())
+    try:
+        full = pin.buildModelFromUrdf(str(urdf_path), pin.JointModelFreeFlyer())
+    except Exception as exc:  # Pinocchio raises ValueError, RuntimeError or its own for a file it cannot read
+        raise ConfigError(path, "model.urdf", f"a URDF file Pinocchio can read ({type(exc).__name__})",
+                          model_sec.string("urdf")) from exc
     urdf_joints = [full.names[i] for i in range(2, full.njoints)]
     joints = root.section("joints")
     names = joints.strings("names")
