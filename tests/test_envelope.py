@@ -176,6 +176,38 @@ def test_csv_rows_are_written_as_cells_finish_and_resume_skips_them(tmp_path):
     assert len(fresh.calls) == 2 and len(read_envelope_csv(tmp_path / "envelope.csv")) == 2
 
 
+def test_each_row_is_on_disk_before_the_next_cell_is_evaluated(tmp_path):
+    cells = make_cells(["full"], "stand", 4, [0.0])
+    seen = []
+
+    def evaluate(cell: Cell) -> dict:      # reads the CSV as another process would, then answers
+        seen.append(len(read_envelope_csv(tmp_path / "envelope.csv")))
+        return stub_cell(cell)
+
+    run_envelope(cells, evaluate, tmp_path, progress=False)
+    assert seen == [0, 1, 2, 3]
+
+
+def test_a_row_cut_inside_its_last_field_is_dropped_and_its_cell_runs_again_on_resume(tmp_path):
+    cells = make_cells(["full"], "stand", 4, [0.0])
+    run_envelope(cells[:2], stub_cell, tmp_path, progress=False)
+    path = tmp_path / "envelope.csv"
+    complete = path.read_text()
+    # a row of 12 trials cut to "...,1" parses: only its missing newline says it is not whole
+    third = ",".join(str(v) for v in {**stub_cell(cells[2]), "trials": 12}.values())
+    for cut in (third[:-1], third[: third.rfind(",") + 1], third[:5]):
+        path.write_text(complete + cut)
+        assert [r["direction_deg"] for r in read_envelope_csv(path)] == [0.0, 90.0]
+    path.write_text(complete + third[:-1])
+    calls = FailingAfter(100)
+    rows = run_envelope(cells, calls, tmp_path, resume=True, progress=False)
+    assert [c.direction_deg for c in calls.calls] == [180.0, 270.0]
+    assert [r["trials"] for r in rows] == [stub_cell(c)["trials"] for c in cells]
+    assert path.read_text().startswith(complete) and path.read_text().endswith("\n")
+    path.write_text(complete[:10])                              # the header itself cut short: no rows
+    assert read_envelope_csv(path) == []
+
+
 def test_a_resumed_sweep_at_another_yaw_runs_its_own_cells(tmp_path):
     level = make_cells(["full"], "stand", 2, [0.0])
     first = FailingAfter(100)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 
 import numpy as np
 import pytest
@@ -191,3 +192,19 @@ def test_push_bounds_are_along_the_push_relative_to_the_heading(g1, tasks):
     for direction in (0.0, 90.0, 225.0):
         level, turned = (push_bounds(sim, direction, g1, 3) for sim in sims)
         assert turned["bound_dv0_mps"] == pytest.approx(level["bound_dv0_mps"], abs=1e-3), direction
+
+
+@pytest.mark.parametrize(("spec", "field"), [
+    (TrialSpec(duration=-5.0), "TrialSpec.duration"),
+    (TrialSpec(duration=math.nan), "TrialSpec.duration"),
+    (TrialSpec(push=PushRequest("nosuch_link", 0.0, 0.2, 0.1)), "PushRequest.body"),
+    (TrialSpec(push=PushRequest("pelvis", 0.0, -1.0, 0.1)), "push.dv"),
+    (TrialSpec(push=PushRequest("pelvis", 0.0, 0.2, 0.0)), "push.duration"),
+    (TrialSpec(push=PushRequest("pelvis", math.inf, 0.2, 0.1)), "push.direction_deg"),
+    (TrialSpec(steps=0), "TrialSpec.steps"),
+    (TrialSpec(seed=-1), "TrialSpec.seed"),
+    (TrialSpec(start_position=(0.0, math.nan)), "TrialSpec.start_position"),
+])
+def test_a_trial_spec_that_cannot_run_is_refused_naming_its_field(g1, tasks, spec, field):
+    with pytest.raises(ValueError, match=re.escape(field)):
+        run_trial(spec, g1, tasks)

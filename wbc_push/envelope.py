@@ -14,7 +14,9 @@ from __future__ import annotations
 import contextlib
 import csv
 import functools
+import io
 import logging
+import os
 import signal
 import sys
 import time
@@ -26,6 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
 from wbc_push.extras import missing_extra
+from wbc_push.output import atomic_file
 
 if TYPE_CHECKING:
     from wbc_push.sim.trial import TrialRun
@@ -380,20 +383,24 @@ def _parse(row: Mapping[str, str]) -> dict:
 
 
 def read_envelope_csv(path: str | Path) -> list[dict]:
-    """The complete rows of an envelope CSV (a row cut short by an interrupted write is dropped)."""
+    """The complete rows of an envelope CSV. A row is complete when its line ends: a last line without its
+    newline was cut short by a kill in the middle of a write and is dropped (so is any row that does not parse)."""
     path = Path(path)
     if not path.exists():
         return []
     with path.open(newline="") as f:
-        reader = csv.DictReader(f)
-        if reader.fieldnames is not None and tuple(reader.fieldnames) not in (CSV_FIELDS, _CSV_FIELDS_WITHOUT_YAW):
-            raise ValueError(f"{path}: unexpected header {reader.fieldnames}; expected {list(CSV_FIELDS)}")
-        rows = []
-        for raw in reader:
-            try:
-                rows.append(_parse(raw))
-            except (TypeError, ValueError):
-                continue
+        text = f.read()
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]       # (rfind -1: a header cut short, nothing is left)
+    reader = csv.DictReader(io.StringIO(text, newline=""))
+    if reader.fieldnames is not None and tuple(reader.fieldnames) not in (CSV_FIELDS, _CSV_FIELDS_WITHOUT_YAW):
+        raise ValueError(f"{path}: unexpected header {reader.fieldnames}; expected {list(CSV_FIELDS)}")
+    rows = []
+    for raw in reader:
+        try:
+            rows.append(_parse(raw))
+        except (TypeError, ValueError):
+            continue
     return rows
 
 
@@ -490,14 +497,12 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
     kept = read_envelope_csv(path) if resume else []
     done = {row_key(r): r for r in kept}
     todo = [c for c in cells if c.key not in done]
-    # rewrite what is kept, so that a row cut short by an interruption does not corrupt the next append
-    tmp = path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="") as f:
+    # rewrite what is kept (atomically), so that a row cut short by an interruption does not corrupt the next append
+    with atomic_file(path, "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(CSV_FIELDS)
         for row in kept:
             writer.writerow([_format(row[k]) for k in CSV_FIELDS])
-    tmp.replace(path)
     total = len(cells)
     n_done = sum(1 for k in done if k in wanted)
     if stream is not None and n_done:
@@ -517,7 +522,8 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
                 known_trials[key] = known
             reused += row.pop(REUSED_KEY, 0)
             writer.writerow([_format(row[k]) for k in CSV_FIELDS])
-            f.flush()
+            f.flush()                  # the row is on disk before the next cell is looked at: a kill loses
+            os.fsync(f.fileno())       # at most the row being written, which --resume then drops
             done[key] = row
             n_done += 1
             evaluated += 1

@@ -14,7 +14,6 @@ variants "full" and "no-regulator" and overlays their measured ZMP and angular m
 from __future__ import annotations
 
 import copy
-import json
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -26,6 +25,7 @@ import mujoco
 import numpy as np
 
 from wbc_push.extras import missing_extra
+from wbc_push.output import atomic_write_text, json_text
 
 try:
     import imageio.v3 as iio
@@ -554,8 +554,8 @@ def run_demo(robot: str = "g1", tasks: str = "default", out_dir: Path = Path("ou
         "walking": walks,
     }
     summary["wall_s"] = round(time.perf_counter() - start, 2)
-    report_path.write_text(_report_text(summary, settings), encoding="utf-8")
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    atomic_write_text(report_path, _report_text(summary, settings))
+    atomic_write_text(out_dir / "summary.json", json_text(summary, indent=2))
     if progress:
         print(f"demo: {len(angles)} pushes in {summary['wall_s']:.1f} s, report {report_path}", file=sys.stderr,
               flush=True)

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from wbc_push.extras import missing_extra
+from wbc_push.output import atomic_write_text
 
 try:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -198,5 +199,5 @@ def write_summary(out_dir: str | Path, rows: Sequence[Row], figures: Sequence[Pa
         lines += [f"### {fig.name}", "", f"![{fig.stem}]({fig.name})", ""]
     lines += ["## Table", "", markdown_table(rows), ""]
     path = out_dir / "summary.md"
-    path.write_text("\n".join(lines))
+    atomic_write_text(path, "\n".join(lines))
     return path

@@ -19,7 +19,6 @@ log's start heading frame, so x is along the robot's initial facing (sagittal) a
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from collections.abc import Sequence
@@ -32,6 +31,7 @@ import numpy as np
 
 from wbc_push.analysis.plots import DPI, Log
 from wbc_push.config import ConfigError, Section
+from wbc_push.output import atomic_write_text, json_text
 from wbc_push.sim.metrics import angular_momentum_decay
 from wbc_push.sim.trial import PushRequest, TrialSpec, run_trial
 from wbc_push.taskfile import EXPERIMENT_TABLES, TaskConfig, load_tasks, task_table
@@ -385,8 +385,8 @@ def run_reproduce(robot: str = "g1", tasks: str = "paper", out_dir: Path = Path(
     }
     summary["wall_s"] = round(time.perf_counter() - started, 1)
     summary["report"] = str(out_dir / "report.md")
-    (out_dir / "report.md").write_text(report_text(summary, settings.paper), encoding="utf-8")
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    atomic_write_text(out_dir / "report.md", report_text(summary, settings.paper))
+    atomic_write_text(out_dir / "summary.json", json_text(summary, indent=2))
     if stream is not None:
         print(f"reproduce: {len(todo)} trials in {summary['wall_s']:.0f} s, report {summary['report']}", file=stream,
               flush=True)

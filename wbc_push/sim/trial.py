@@ -24,6 +24,7 @@ import numpy as np
 from wbc_push.capturability import bound_delta_v, convex_hull, distance_to_edge, lipm_omega
 from wbc_push.controller import TickInfo
 from wbc_push.locomotion import Mode
+from wbc_push.output import atomic_file
 from wbc_push.robot import RobotSpec, load_robot
 from wbc_push.sim.metrics import (
     angular_momentum_decay,
@@ -95,8 +96,15 @@ class TrialResult:
     metrics: dict[str, object] = field(default_factory=dict)
     log: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
 
-    def save_log(self, path: str | Path) -> None:
-        np.savez_compressed(path, **self.log)
+    def save_log(self, path: str | Path) -> Path:
+        """Write the per-tick log as a compressed .npz (`.npz` added to a name without it, as numpy does),
+        atomically: a kill while it is written leaves no file, or the previous one, never part of one."""
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_name(path.name + ".npz")
+        with atomic_file(path, "wb") as f:
+            np.savez_compressed(f, **self.log)
+        return path
 
 
 class TrialLog:
@@ -189,6 +197,32 @@ def push_bounds(sim: Simulation, direction_deg: float, robot: RobotSpec, n_steps
             "bound_dvN_mps": bound_delta_v(r, omega, l_max, dt, n_steps), "bound_steps": n_steps}
 
 
+def check_trial_spec(spec: TrialSpec, robot: RobotSpec) -> None:
+    """Raise a ValueError naming the first field of `spec` a trial cannot run with (`wbc-push` checks its
+    arguments the same way before it builds one)."""
+    def finite(name: str, value: float, ok: bool = True, allowed: str = "a finite number") -> None:
+        if not (isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and ok):
+            raise ValueError(f"TrialSpec.{name}: {allowed} (got {value!r})")
+
+    if spec.duration is not None:
+        finite("duration", spec.duration, spec.duration > 0, "seconds, a number > 0")
+    if not (isinstance(spec.steps, int) and spec.steps >= 1):
+        raise ValueError(f"TrialSpec.steps: an integer >= 1 (got {spec.steps!r})")
+    if not (isinstance(spec.seed, int) and spec.seed >= 0):
+        raise ValueError(f"TrialSpec.seed: an integer >= 0 (got {spec.seed!r})")
+    finite("yaw_deg", spec.yaw_deg)
+    for value in spec.start_position:
+        finite("start_position", value)
+    if spec.push is not None:
+        push = spec.push
+        if push.body not in robot.body_names:
+            raise ValueError(f"PushRequest.body: a body of the robot, one of {list(robot.body_names)} "
+                             f"(got {push.body!r})")
+        finite("push.direction_deg", push.direction_deg)
+        finite("push.dv", push.dv, push.dv >= 0, "m/s, a number >= 0")
+        finite("push.duration", push.duration, push.duration > 0, "seconds, a number > 0")
+
+
 def _push_start(spec: TrialSpec, tasks: TaskConfig, control_period: float) -> float:
     g = tasks.gait
     start = tasks.trial.settle
@@ -222,6 +256,7 @@ class TrialRun:
             raise ValueError(f"unknown gait '{spec.gait}'; expected one of {list(GAITS)}")
         robot = robot or load_robot(spec.robot)
         tasks = tasks or load_tasks(spec.tasks)
+        check_trial_spec(spec, robot)
         if spec.ankle_ft is not None and spec.ankle_ft != robot.has_ankle_ft:
             robot = dataclasses.replace(robot, has_ankle_ft=spec.ankle_ft)
         self.spec, self.robot, self.tasks = spec, robot, tasks
