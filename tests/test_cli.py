@@ -42,13 +42,12 @@ def test_stand_at_a_start_pose_reports_it(capsys):
 
 
 def test_every_trial_command_takes_a_start_pose():
-    from wbc_push.cli import build_parser
+    from wbc_push.cli import parse_args
 
-    parser = build_parser()
     for command in (["stand"], ["walk"], ["push", "--dv", "0.1"], ["envelope"], ["demo"], ["reproduce"]):
-        args = parser.parse_args([*command, "--yaw", "-135", "--start-x", "0.5", "--start-y", "3"])
+        args = parse_args([*command, "--yaw", "-135", "--start-x", "0.5", "--start-y", "3"])
         assert (args.yaw, args.start_x, args.start_y) == (-135.0, 0.5, 3.0), command
-        defaults = parser.parse_args(command)
+        defaults = parse_args(command)
         assert (defaults.yaw, defaults.start_x, defaults.start_y) == (0.0, 0.0, 0.0), command
 
 

@@ -1,32 +1,114 @@
 """The `wbc-push` command: stand, push and demo trials in MuJoCo.
 
-Every subcommand takes `--json` to print exactly one JSON object on stdout; otherwise it prints a short
-human-readable summary. Every command that runs trials takes `--yaw DEG` and `--start-x M --start-y M`: the
-robot starts at that heading and place, push directions are relative to its initial heading, and what is
-measured is in the start heading frame. Bad robot/task files end with a message naming the file, the key and what was
-expected (exit code 2).
+Every argument is checked before anything runs (`parse_args`): numbers finite and in range, names of robots,
+task files, variants, gaits and bodies known, paths usable. A bad one ends the command with one line,
+`wbc-push <command>: --<argument>: <what is allowed> (got <what was given>)`, and exit status 2; so does a
+bad robot or task file (the line names the file, the key and what was expected). No traceback reaches the
+user for bad input; an unexpected error (a bug) prints one line and exits with 1, and with `--debug` its
+traceback.
+
+Every subcommand takes `--json` to print exactly one JSON object on stdout, strict JSON (no NaN or Infinity:
+a value that is not a number is `null`, with a sibling key `<key>_note` saying what it was, see
+`wbc_push.output`); an error then prints `{"error": <the line>, "exit_status": 2, ...}` on stdout as well.
+Otherwise a command prints a short human-readable summary. Every command that runs trials takes `--yaw DEG`
+and `--start-x M --start-y M`: the robot starts at that heading and place, push directions are relative to its
+initial heading, and what is measured is in the start heading frame.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
+import math
+import os
+import re
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from wbc_push.config import ConfigError
+from wbc_push.config import ConfigError, resolve_data_file, shipped_names
 from wbc_push.envelope import EXECUTORS
 from wbc_push.extras import MissingExtraError
+from wbc_push.output import json_text
+from wbc_push.robot import RobotSpec, load_robot
 from wbc_push.sim.trial import GAITS, PushRequest, TrialResult, TrialSpec, run_trial
-from wbc_push.variants import VARIANTS
+from wbc_push.taskfile import TaskConfig, load_tasks, task_table
+from wbc_push.variants import VARIANTS, can_walk
+
+PROG = "wbc-push"
+COMMANDS = ("stand", "walk", "push", "demo", "reproduce", "envelope")
+# Ranges of the arguments that no robot or task file sets: what the commands can run, not tuning.
+ANGLE_LIMIT_DEG = 360.0          # --yaw, --direction: degrees in [-360, 360]
+START_LIMIT_M = 1.0e4            # --start-x, --start-y: within 10 km of the origin (the floor is a plane)
+MAX_STEPS = 10_000               # --steps: a walk of at most this many steps
+MAX_SEED = 2**32 - 1             # --seed: numpy's usual seed range
+MAX_SEEDS = 1_000                # --seeds: seeds per envelope cell
+MAX_WORKERS = 1_024              # --workers
+MAX_DIRECTIONS = 360             # --directions: at most one per degree
+MAX_CONTROL_RATE_HZ = 10_000.0   # --rate: the robot file's sensors.control_rate_hz range
+
+
+class UsageError(Exception):
+    """A command line that cannot run: `argument` (an option, or "command"), what is `allowed` and what was
+    given (`got`, None: nothing). `line()` is the one-line message."""
+
+    def __init__(self, prog: str, argument: str, allowed: str, got: object = None) -> None:
+        self.prog, self.argument, self.allowed, self.got = prog, argument, allowed, got
+        super().__init__(self.line())
+
+    def line(self) -> str:
+        got = "" if self.got is None else f" (got {_shown(self.got)})"
+        return _one_line(f"{self.prog}: {self.argument}: {self.allowed}{got}")
+
+    def payload(self) -> dict:
+        return {"error": self.line(), "exit_status": 2, "argument": self.argument, "allowed": self.allowed,
+                "got": None if self.got is None else str(self.got)}
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _shown(value: object, limit: int = 80) -> str:
+    """What was given, as typed: quoted when empty or with spaces or odd characters, cut to `limit`."""
+    text = str(value)
+    shown = text if text and text.isprintable() and not any(c.isspace() for c in text) else repr(text)
+    return shown if len(shown) <= limit else shown[: limit - 1] + "…"
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors as `UsageError`s (one line each) instead of a usage text and exit."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise _argparse_usage_error(self.prog, message)
+
+
+def _argparse_usage_error(prog: str, message: str) -> UsageError:
+    message = _one_line(message)
+    argument = r"argument (\S+?)(?:/\S+)?"
+    if m := re.fullmatch(argument + r": expected one argument", message):
+        return UsageError(prog, _name(m[1]), "a value after it", "nothing")
+    if m := re.fullmatch(argument + r": invalid choice: '(.*)' \(choose from (.*)\)", message):
+        return UsageError(prog, _name(m[1]), f"one of {m[3].replace(chr(39), '')}", m[2])
+    if m := re.fullmatch(r"the following arguments are required: (.*)", message):
+        name = _name(m[1].split(", ")[0])
+        if name == "command":
+            return UsageError(prog, name, f"one of {', '.join(COMMANDS)}", "nothing")
+        return UsageError(prog, name, "required (see --help)", "nothing")
+    if m := re.fullmatch(argument + r": (.*)", message):
+        return UsageError(prog, _name(m[1]), m[2])
+    return UsageError(prog, "arguments", message)
+
+
+def _name(argument: str) -> str:
+    """An argument as argparse names it, as the messages name it: the subcommand's is "command"."""
+    return "command" if argument.startswith("{") or argument == "command" else argument
 
 
 def _print(payload: dict, as_json: bool, title: str) -> None:
     if as_json:
-        print(json.dumps(payload))
+        print(json_text(payload))
         return
     print(title)
     for key, value in payload.items():
@@ -39,14 +121,6 @@ def _print(payload: dict, as_json: bool, title: str) -> None:
         print(f"  {key:<20} {text}")
 
 
-def _start_pose(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--yaw", type=float, default=0.0, metavar="DEG",
-                   help="the robot's heading at start, degrees about world z (default 0: facing +x); push "
-                        "directions and measurements are relative to it")
-    p.add_argument("--start-x", type=float, default=0.0, metavar="M", help="start position of the base, world x (m)")
-    p.add_argument("--start-y", type=float, default=0.0, metavar="M", help="start position of the base, world y (m)")
-
-
 def _start(args: argparse.Namespace) -> dict:
     """The start pose as `TrialSpec` keywords."""
     return {"yaw_deg": args.yaw, "start_position": (args.start_x, args.start_y)}
@@ -54,18 +128,6 @@ def _start(args: argparse.Namespace) -> dict:
 
 def _start_payload(args: argparse.Namespace) -> dict:
     return {"yaw_deg": args.yaw, "start_position_m": [args.start_x, args.start_y]}
-
-
-def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", default="g1", help="robot file: a shipped name or a path (default g1)")
-    p.add_argument("--tasks", default="default", help="task file: a shipped name or a path")
-    p.add_argument("--variant", default="full", choices=VARIANTS, help="controller variant")
-    p.add_argument("--rate", type=float, default=None, help="control rate in Hz (default: the robot file's)")
-    p.add_argument("--noise", action="store_true", help="add the task file's [sim.noise] to every sensor reading")
-    p.add_argument("--ankle-ft", action="store_true",
-                   help="simulate ankle force/torque sensors and estimate foot wrenches from them")
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    _start_pose(p)
 
 
 def cmd_stand(args: argparse.Namespace) -> int:
@@ -113,7 +175,7 @@ def cmd_push(args: argparse.Namespace) -> int:
                                  **_start(args)),
                        keep_log=bool(args.log))
     if args.log:
-        result.save_log(args.log)
+        result.save_log(args.log)       # atomically: a kill leaves no log or a whole one
     _print({**push_payload(result, push), **_start_payload(args)}, args.json,
            f"push: {args.robot}, {args.dv} m/s toward {args.direction}°, variant {args.variant}")
     return 0
@@ -125,7 +187,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     report = run_demo(robot=args.robot, tasks=args.tasks, out_dir=Path(args.out), video=not args.no_video,
                       progress=not args.json, **_start(args))
     if args.json:
-        print(json.dumps(report))
+        print(json_text(report))
     else:
         print(f"demo report written to {Path(args.out).resolve() / 'report.md'}")
     return 0
@@ -137,7 +199,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     summary = run_reproduce(robot=args.robot, tasks=args.tasks, out_dir=Path(args.out), workers=args.workers,
                             progress=not args.json, **_start(args))
     if args.json:
-        print(json.dumps(summary))
+        print(json_text(summary))
     else:
         print(f"reproduce report written to {Path(summary['report']).resolve()}")
         for name, ok in summary["checks"].items():
@@ -155,22 +217,7 @@ def cmd_envelope(args: argparse.Namespace) -> int:
         row_key,
         run_envelope,
     )
-    from wbc_push.robot import load_robot
-    from wbc_push.taskfile import load_tasks
-    from wbc_push.variants import make_controller
-
-    variants = [v.strip() for v in args.variants.split(",") if v.strip()]
-    for v in variants:
-        if v not in VARIANTS:
-            raise ValueError(f"unknown controller variant '{v}'; expected one of {list(VARIANTS)}")
-    if args.seeds < 1 or args.workers < 1 or args.high <= 0.0:
-        raise ValueError("--seeds and --workers must be at least 1 and --high positive")
-    phases = [float(p) for p in args.phases.split(",") if p.strip()]
-    robot, tasks = load_robot(args.robot), load_tasks(args.tasks)
-    if args.gait == "walk":
-        for v in variants:
-            if not hasattr(make_controller(v, robot, tasks.controller), "walk"):
-                raise ValueError(f"variant '{v}' cannot walk; leave it out of --variants for --gait walk")
+    variants, phases = args.variants, args.phases
     cells = make_cells(variants, args.gait, args.directions, phases, yaw_deg=args.yaw)
     seeds = tuple(range(args.seeds)) if args.noise else (0,)
     if args.seeds > 1 and not args.noise:
@@ -196,7 +243,7 @@ def cmd_envelope(args: argparse.Namespace) -> int:
     figures = write_figures(rows, out)
     command = (f"wbc-push envelope --robot {args.robot} --tasks {args.tasks} --gait {args.gait} "
                f"--variants {','.join(variants)} --directions {args.directions}"
-               + (f" --phases {args.phases}" if args.gait == "walk" else "")
+               + (f" --phases {','.join(f'{p:g}' for p in phases)}" if args.gait == "walk" else "")
                + f" --seeds {args.seeds}{' --noise' if args.noise else ''} --body {args.body}"
                f" --push-duration {args.push_duration} --high {args.high}"
                f" --tolerance {args.tolerance} --workers {args.workers} --executor {args.executor}"
@@ -218,117 +265,373 @@ def cmd_envelope(args: argparse.Namespace) -> int:
              + (f"; {resumed} of {len(cells)} cells resumed from an earlier run" if resumed else "")]
     summary = write_summary(out, rows, figures, command, notes)
     if args.json:
-        print(json.dumps({"rows": rows, "csv": str(out / "envelope.csv"), "summary": str(summary),
-                          "figures": [str(f) for f in figures], "elapsed_s": round(elapsed, 1),
-                          **_start_payload(args)}))
+        print(json_text({"rows": rows, "csv": str(out / "envelope.csv"), "summary": str(summary),
+                         "figures": [str(f) for f in figures], "elapsed_s": round(elapsed, 1),
+                         **_start_payload(args)}))
     else:
         print(text_table(rows))
         print(f"\n{len(rows)} cells in {elapsed:.0f} s; {out / 'envelope.csv'}, {summary}")
     return 0
 
 
+# --- the parser: structure only; every value is a string until `validate_args` ---------------------------
+
+def _start_pose(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--yaw", default="0", metavar="DEG",
+                   help="the robot's heading at start, degrees about world z in [-360, 360] (default 0: facing "
+                        "+x); push directions and measurements are relative to it")
+    p.add_argument("--start-x", default="0", metavar="M", help="start position of the base, world x (m)")
+    p.add_argument("--start-y", default="0", metavar="M", help="start position of the base, world y (m)")
+
+
+def _files(p: argparse.ArgumentParser, tasks: str = "default") -> None:
+    p.add_argument("--robot", default="g1", help="robot file: a shipped name or a path (default g1)")
+    p.add_argument("--tasks", default=tasks, help=f"task file: a shipped name or a path (default {tasks})")
+
+
+def _output(p: argparse.ArgumentParser, json_help: str = "print one JSON object on stdout") -> None:
+    p.add_argument("--json", action="store_true", help=json_help)
+    p.add_argument("--debug", action="store_true", help="show the traceback of an unexpected error (a bug)")
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    _files(p)
+    p.add_argument("--variant", default="full", metavar="{" + ",".join(VARIANTS) + "}", help="controller variant")
+    p.add_argument("--rate", default=None, metavar="HZ", help="control rate in Hz (default: the robot file's)")
+    p.add_argument("--noise", action="store_true", help="add the task file's [sim.noise] to every sensor reading")
+    p.add_argument("--ankle-ft", action="store_true",
+                   help="simulate ankle force/torque sensors and estimate foot wrenches from them")
+    _output(p)
+    _start_pose(p)
+
+
+def _gait(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--gait", default="stand", metavar="{" + ",".join(GAITS) + "}", help="stand or walk")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="wbc-push", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    """The argument parser (structure only: `parse_args` parses and validates)."""
+    parser = _Parser(prog=PROG, description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, metavar="{" + ",".join(COMMANDS) + "}")
 
     stand = sub.add_parser("stand", help="stand still and report drift and QP health")
     _common(stand)
-    stand.add_argument("--duration", type=float, default=10.0, help="seconds to stand (default 10)")
+    stand.add_argument("--duration", default="10", metavar="S", help="seconds to stand, > 0 (default 10)")
     stand.set_defaults(func=cmd_stand)
 
     walk = sub.add_parser("walk", help="walk N steps forward and stop")
     _common(walk)
-    walk.add_argument("--steps", type=int, default=10, help="steps forward before the closing step")
-    walk.add_argument("--seed", type=int, default=0)
+    walk.add_argument("--steps", default="10", metavar="N", help="steps forward before the closing step")
+    walk.add_argument("--seed", default="0", metavar="N", help="sensor noise seed (with --noise)")
     walk.set_defaults(func=cmd_walk)
 
     push = sub.add_parser("push", help="one push trial")
     _common(push)
-    push.add_argument("--gait", default="stand", choices=GAITS)
-    push.add_argument("--body", default="pelvis", help="body the push is applied to")
-    push.add_argument("--direction", type=float, default=0.0,
+    _gait(push)
+    push.add_argument("--body", default="pelvis", help="body the push is applied to (a link of the robot's URDF)")
+    push.add_argument("--direction", default="0", metavar="DEG",
                       help="push direction in degrees, relative to the robot's initial heading (0 = forward, "
                            "90 = left)")
-    push.add_argument("--dv", type=float, required=True, help="push size: impulse / total mass (m/s)")
-    push.add_argument("--push-duration", type=float, default=0.1, help="seconds the force acts")
-    push.add_argument("--seed", type=int, default=0)
-    push.add_argument("--phase", type=float, default=0.0,
-                      help="walking: push at this fraction of the stride (0 = start of the left single support)")
-    push.add_argument("--steps", type=int, default=6, help="walking: steps in the walk that is pushed")
-    push.add_argument("--log", default=None, help="write the per-tick trial log to this .npz file")
+    push.add_argument("--dv", required=True, metavar="MPS", help="push size: impulse / total mass (m/s), >= 0")
+    push.add_argument("--push-duration", default="0.1", metavar="S", help="seconds the force acts, > 0")
+    push.add_argument("--seed", default="0", metavar="N", help="sensor noise seed (with --noise)")
+    push.add_argument("--phase", default="0", metavar="F",
+                      help="walking: push at this fraction of the stride, in [0, 1) (0 = start of the left single "
+                           "support)")
+    push.add_argument("--steps", default="6", metavar="N", help="walking: steps in the walk that is pushed")
+    push.add_argument("--log", default=None, metavar="FILE.npz", help="write the per-tick trial log to this file")
     push.set_defaults(func=cmd_push)
 
     demo = sub.add_parser("demo", help="stand, take pushes from four sides, write a report")
-    demo.add_argument("--robot", default="g1")
-    demo.add_argument("--tasks", default="default")
+    _files(demo)
     demo.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     demo.add_argument("--no-video", action="store_true", help="skip the rendered GIF")
-    demo.add_argument("--json", action="store_true")
+    _output(demo)
     _start_pose(demo)
     demo.set_defaults(func=cmd_demo)
 
     reproduce = sub.add_parser("reproduce", help="the paper's walking push experiments (§III), with a report")
-    reproduce.add_argument("--robot", default="g1", help="robot file: a shipped name or a path (default g1)")
-    reproduce.add_argument("--tasks", default="paper", help="task file (default paper: the paper's slow walk)")
+    _files(reproduce, tasks="paper")
     reproduce.add_argument("--out", default="out/reproduce", help="output folder (default out/reproduce)")
-    reproduce.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
-    reproduce.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    reproduce.add_argument("--workers", default="2", metavar="N", help="worker processes (default 2)")
+    _output(reproduce, "print the summary as one JSON object")
     _start_pose(reproduce)
     reproduce.set_defaults(func=cmd_reproduce)
 
     envelope = sub.add_parser("envelope", help="push envelopes: largest recovered ΔV per variant, phase, direction")
-    envelope.add_argument("--robot", default="g1", help="robot file: a shipped name or a path (default g1)")
-    envelope.add_argument("--tasks", default="default", help="task file: a shipped name or a path")
-    envelope.add_argument("--gait", default="stand", choices=GAITS)
+    _files(envelope)
+    _gait(envelope)
     envelope.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated controller variants")
-    envelope.add_argument("--directions", type=int, default=8,
+    envelope.add_argument("--directions", default="8", metavar="N",
                           help="N push directions, 360/N degrees apart starting at 0° = forward along the "
                                "initial heading (2 = 0° and 180°)")
     envelope.add_argument("--phases", default="0,0.25,0.5,0.75",
-                          help="walking: comma-separated stride phases of the push (standing uses phase 0)")
-    envelope.add_argument("--seeds", type=int, default=1, help="seeds 0..N-1 per cell; dv_max is their minimum")
+                          help="walking: comma-separated stride phases of the push, each in [0, 1) (standing "
+                               "uses phase 0)")
+    envelope.add_argument("--seeds", default="1", metavar="N", help="seeds 0..N-1 per cell; dv_max is their minimum")
     envelope.add_argument("--noise", action="store_true",
                           help="sensor noise ([sim.noise] of the task file), drawn per seed; without it every "
                                "seed is the same trial and only seed 0 runs")
     envelope.add_argument("--body", default="pelvis", help="body the push is applied to")
-    envelope.add_argument("--push-duration", type=float, default=0.1, help="seconds the force acts")
-    envelope.add_argument("--high", type=float, default=1.2, help="upper end of the ΔV bisection (m/s)")
-    envelope.add_argument("--tolerance", type=float, default=0.02, help="bisection tolerance on ΔV (m/s)")
-    envelope.add_argument("--steps", type=int, default=6, help="walking: steps in the walk that is pushed")
-    envelope.add_argument("--workers", type=int, default=2, help="worker processes")
+    envelope.add_argument("--push-duration", default="0.1", metavar="S", help="seconds the force acts")
+    envelope.add_argument("--high", default="1.2", metavar="MPS", help="upper end of the ΔV bisection (m/s)")
+    envelope.add_argument("--tolerance", default="0.02", metavar="MPS", help="bisection tolerance on ΔV (m/s)")
+    envelope.add_argument("--steps", default="6", metavar="N", help="walking: steps in the walk that is pushed")
+    envelope.add_argument("--workers", default="2", metavar="N", help="worker processes")
     envelope.add_argument("--independent-searches", action="store_true",
                           help="bisect every cell from scratch (by default no-regulator cells start their search "
                                "at the full controller's dv_max)")
-    envelope.add_argument("--executor", default="process", choices=EXECUTORS,
+    envelope.add_argument("--executor", default="process", metavar="{" + ",".join(EXECUTORS) + "}",
                           help="process: local worker processes; dask: a Dask distributed cluster (the "
                                "'distributed' extra), local unless --scheduler is given")
     envelope.add_argument("--scheduler", default=None,
                           help="Dask scheduler address (tcp://host:8786) of an existing cluster; --executor dask")
     envelope.add_argument("--resume", action="store_true", help="skip cells already in OUT/envelope.csv")
     envelope.add_argument("--out", default="out/envelope", help="output folder (default out/envelope)")
-    envelope.add_argument("--json", action="store_true", help="print one JSON object with the rows on stdout")
+    _output(envelope, "print one JSON object with the rows on stdout")
     _start_pose(envelope)
     envelope.set_defaults(func=cmd_envelope)
     return parser
 
 
+# --- validation: every value checked and converted, or a UsageError naming it ---------------------------------
+
+class _Checker:
+    """Checks the values of one command line, each against what is allowed, converting them in place."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args, self.prog = args, f"{PROG} {args.command}"
+
+    def fail(self, option: str, allowed: str, got: object = None) -> UsageError:
+        return UsageError(self.prog, option, allowed, got)
+
+    def _option(self, name: str) -> str:
+        return "--" + name.replace("_", "-")
+
+    def number(self, name: str, allowed: str, ok: Callable[[float], bool] = lambda x: True) -> float:
+        text = getattr(self.args, name)
+        try:
+            value = float(text)
+        except (TypeError, ValueError):
+            raise self.fail(self._option(name), allowed, text) from None
+        if not math.isfinite(value) or not ok(value):
+            raise self.fail(self._option(name), allowed, text)
+        setattr(self.args, name, value)
+        return value
+
+    def integer(self, name: str, low: int, high: int) -> int:
+        text = getattr(self.args, name)
+        allowed = f"an integer in [{low}, {high}]"
+        try:
+            value = int(text)
+        except (TypeError, ValueError):
+            raise self.fail(self._option(name), allowed, text) from None
+        if not low <= value <= high:
+            raise self.fail(self._option(name), allowed, text)
+        setattr(self.args, name, value)
+        return value
+
+    def choice(self, name: str, allowed: Sequence[str]) -> str:
+        value = getattr(self.args, name)
+        if value not in allowed:
+            raise self.fail(self._option(name), f"one of {', '.join(allowed)}", value)
+        return value
+
+    def folder(self, name: str) -> Path:
+        """A folder to write into: it exists, or the nearest folder above it that exists is writable."""
+        text = getattr(self.args, name)
+        allowed = "a folder to write into (created if missing; not a file)"
+        if not text or "\0" in text:
+            raise self.fail(self._option(name), allowed, text)
+        path = Path(text)
+        probe = path
+        while not probe.exists() and probe != probe.parent:
+            probe = probe.parent
+        if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+            raise self.fail(self._option(name), allowed, text)
+        return path
+
+    def file_to_write(self, name: str, allowed: str) -> Path:
+        text = getattr(self.args, name)
+        if not text or "\0" in text:
+            raise self.fail(self._option(name), allowed, text)
+        path = Path(text)
+        parent = path.parent
+        if path.is_dir() or not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+            raise self.fail(self._option(name), allowed, text)
+        return path
+
+    def start_pose(self) -> None:
+        angle = f"degrees in [-{ANGLE_LIMIT_DEG:g}, {ANGLE_LIMIT_DEG:g}]"
+        self.number("yaw", angle, lambda x: abs(x) <= ANGLE_LIMIT_DEG)
+        metres = f"metres in [-{START_LIMIT_M:g}, {START_LIMIT_M:g}]"
+        self.number("start_x", metres, lambda x: abs(x) <= START_LIMIT_M)
+        self.number("start_y", metres, lambda x: abs(x) <= START_LIMIT_M)
+
+    def robot(self) -> RobotSpec:
+        text = self.args.robot
+        try:
+            resolve_data_file("robots", text)
+        except ConfigError:
+            raise self.fail("--robot", f"one of {shipped_names('robots')} or the path of a robot file (.toml)",
+                            text) from None
+        try:
+            return load_robot(text)
+        except ConfigError as exc:
+            raise self.fail("--robot", f"a valid robot file: {exc}") from None
+
+    def tasks(self, table: str | None = None) -> TaskConfig:
+        text = self.args.tasks
+        try:
+            resolve_data_file("tasks", text)
+        except ConfigError:
+            raise self.fail("--tasks", f"one of {shipped_names('tasks')} or the path of a task file (.toml)",
+                            text) from None
+        try:
+            tasks = load_tasks(text)
+            if table is not None:
+                task_table(tasks, table)
+        except ConfigError as exc:
+            raise self.fail("--tasks", f"a valid task file: {exc}") from None
+        return tasks
+
+    def body(self, robot: RobotSpec) -> str:
+        return self.choice("body", robot.body_names)
+
+    def rate(self, tasks: TaskConfig) -> None:
+        if self.args.rate is None:
+            return
+        low = 1.0 / tasks.stream.max_gap
+        allowed = (f"a control rate in Hz above 1 / stream.max_gap_s = {low:g} (task file {tasks.path.name}) and at "
+                   f"most {MAX_CONTROL_RATE_HZ:g}")
+        self.number("rate", allowed, lambda x: low < x <= MAX_CONTROL_RATE_HZ)
+
+    def walking_variant(self, option: str, variant: str) -> None:
+        if not can_walk(variant):
+            walkers = ", ".join(v for v in VARIANTS if can_walk(v))
+            raise self.fail(option, f"a variant that walks ({walkers}) with walking", variant)
+
+
+def validate_args(args: argparse.Namespace) -> argparse.Namespace:
+    """Check and convert every value of a parsed command line (in place), loading the robot and task files
+    it names; raises `UsageError` for the first value that is not allowed."""
+    c = _Checker(args)
+    command = args.command
+    c.start_pose()
+    if command in ("stand", "walk", "push"):
+        c.choice("variant", VARIANTS)
+        if command == "stand":
+            c.number("duration", "seconds, a number > 0", lambda x: x > 0.0)
+        if command == "push":
+            c.choice("gait", GAITS)
+            c.number("direction", f"degrees in [-{ANGLE_LIMIT_DEG:g}, {ANGLE_LIMIT_DEG:g}]",
+                     lambda x: abs(x) <= ANGLE_LIMIT_DEG)
+            c.number("dv", "m/s, a number >= 0 (the push's impulse / total mass; its direction is --direction)",
+                     lambda x: x >= 0.0)
+            c.number("push_duration", "seconds, a number > 0", lambda x: x > 0.0)
+            c.number("phase", "a stride fraction in [0, 1)", lambda x: 0.0 <= x < 1.0)
+            if args.log is not None:
+                c.file_to_write("log", "a file path (.npz) in an existing, writable folder")
+        if command in ("walk", "push"):
+            c.integer("steps", 1, MAX_STEPS)
+            c.integer("seed", 0, MAX_SEED)
+        if command == "walk" or getattr(args, "gait", "stand") == "walk":
+            c.walking_variant("--variant", args.variant)
+        robot, tasks = c.robot(), c.tasks()
+        c.rate(tasks)
+        if command == "push":
+            c.body(robot)
+    elif command in ("demo", "reproduce"):
+        c.folder("out")
+        if command == "reproduce":
+            c.integer("workers", 1, MAX_WORKERS)
+        c.robot()
+        c.tasks(command)
+    elif command == "envelope":
+        c.choice("gait", GAITS)
+        variants = [v.strip() for v in args.variants.split(",")]
+        allowed = f"a comma-separated list of distinct variants from {', '.join(VARIANTS)}"
+        if not all(v in VARIANTS for v in variants) or len(set(variants)) != len(variants):
+            raise c.fail("--variants", allowed, args.variants)
+        if args.gait == "walk":
+            for v in variants:
+                c.walking_variant("--variants", v)
+        args.variants = variants
+        c.integer("directions", 1, MAX_DIRECTIONS)
+        allowed = "comma-separated distinct stride fractions, each in [0, 1)"
+        try:
+            phases = [float(p) for p in args.phases.split(",")]
+        except ValueError:
+            raise c.fail("--phases", allowed, args.phases) from None
+        if not all(0.0 <= p < 1.0 for p in phases) or len(set(phases)) != len(phases):   # (NaN fails the range)
+            raise c.fail("--phases", allowed, args.phases)
+        args.phases = phases
+        c.integer("seeds", 1, MAX_SEEDS)
+        c.number("push_duration", "seconds, a number > 0", lambda x: x > 0.0)
+        high = c.number("high", "m/s, a number > 0", lambda x: x > 0.0)
+        c.number("tolerance", f"m/s, a number > 0 and below --high ({high:g})", lambda x: 0.0 < x < high)
+        c.integer("steps", 1, MAX_STEPS)
+        c.integer("workers", 1, MAX_WORKERS)
+        c.choice("executor", EXECUTORS)
+        if args.scheduler is not None and (args.executor != "dask" or not args.scheduler.strip()):
+            raise c.fail("--scheduler", "a Dask scheduler address (tcp://HOST:PORT), with --executor dask",
+                         args.scheduler)
+        c.folder("out")
+        robot = c.robot()
+        c.tasks()
+        c.body(robot)
+    return args
+
+
+def parse_args(argv: Sequence[str]) -> argparse.Namespace:
+    """Parse and validate a command line (`validate_args`); raises `UsageError` for one that cannot run.
+    `-h` / `--help` print the help and raise SystemExit(0), as argparse does."""
+    args, extra = build_parser().parse_known_args(list(argv))
+    if extra:
+        raise UsageError(f"{PROG} {args.command}", "arguments", f"only the options of '{PROG} {args.command} --help'",
+                         " ".join(extra))
+    return validate_args(args)
+
+
+def _fail(line: str, payload: dict, as_json: bool, status: int) -> int:
+    print(line, file=sys.stderr)
+    if as_json:
+        print(json_text({"error": line, "exit_status": status, **payload}))
+    return status
+
+
+def parse_command_line(argv: Sequence[str]) -> argparse.Namespace | int:
+    """The parsed and validated command line, or, for one that cannot run, the exit status after saying why:
+    2 and the one-line message on stderr (with `--json`, also a JSON object on stdout); 0 after `--help`."""
+    try:
+        return parse_args(argv)
+    except UsageError as exc:
+        return _fail(exc.line(), exc.payload(), "--json" in argv, 2)
+    except SystemExit as exc:     # --help
+        return exc.code if isinstance(exc.code, int) else 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """The `wbc-push` command: 0 on success, 2 for bad input (a one-line message), 1 for an unexpected error
+    (one line; with `--debug`, its traceback), 130 when interrupted."""
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
-    args = build_parser().parse_args(argv)
+    args = parse_command_line(list(sys.argv[1:] if argv is None else argv))
+    if isinstance(args, int):
+        return args
+    prog = f"{PROG} {args.command}"
     try:
         return args.func(args)
-    except ConfigError as exc:
-        print(f"wbc-push: {exc}", file=sys.stderr)
-        return 2
-    except MissingExtraError as exc:
-        print(f"wbc-push: {exc}", file=sys.stderr)
-        return 2
-    except ValueError as exc:
-        print(f"wbc-push: {exc}", file=sys.stderr)
-        return 2
+    except (ConfigError, MissingExtraError, ValueError, OSError) as exc:   # bad input, or the file system's say
+        return _fail(_one_line(f"{prog}: {exc}"), {}, args.json, 2)
     except KeyboardInterrupt:
-        print("wbc-push: interrupted", file=sys.stderr)
+        print(f"{prog}: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:
+        if args.debug:
+            raise
+        line = _one_line(f"{prog}: unexpected error (a bug; run again with --debug for its traceback): "
+                         f"{type(exc).__name__}: {exc}")
+        return _fail(line, {}, args.json, 1)
 
 
 if __name__ == "__main__":

@@ -40,6 +40,11 @@ class JointPDController:
 Controller = PushRecoveryController | JointPDController
 
 
+def can_walk(variant: str) -> bool:
+    """Whether `variant` walks (`walk(n)`): every one but the PD baseline, which only holds a posture."""
+    return variant in VARIANTS and variant != "pd"
+
+
 def make_controller(variant: str, robot: RobotSpec, config: ControllerConfig,
                     control_period: float | None = None) -> Controller:
     if variant == "full":
