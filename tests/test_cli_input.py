@@ -128,7 +128,8 @@ FOREIGN = ("--nosuch", "-x", "--dv", "--duration", "--variants", "--out", "--log
 WORDS = ("g1", "default", "paper", "table1", "full", "no-regulator", "no-stepping", "pd", "stand", "walk",
          "pelvis", "torso_link", "nosuch", "process", "dask", "tcp://127.0.0.1:1", "full,pd", "full,no-stepping",
          "0,0.5", "0.25,1", "0,nan", "", " ", "x.toml", "wbc_push/tasks/default.toml", "wbc_push/robots/g1.toml",
-         "/nonexistent/x.npz", "out/x", "/proc/1/x", "--", "-", "-1", "=")
+         "/nonexistent/x.npz", "out/x", "/proc/1/x", "--", "-", "-1", "=", "x" * 300, "x" * 300 + "/y",
+         "x" * 300 + ".toml", "a\0b")
 
 
 def numbers() -> st.SearchStrategy[str]:

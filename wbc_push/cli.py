@@ -443,11 +443,14 @@ class _Checker:
         allowed = "a folder to write into (created if missing; not a file)"
         if not text or "\0" in text:
             raise self.fail(self._option(name), allowed, text)
-        path = Path(text)
-        probe = path
-        while not probe.exists() and probe != probe.parent:
-            probe = probe.parent
-        if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        path = probe = Path(text)
+        try:
+            while not probe.exists() and probe != probe.parent:
+                probe = probe.parent
+            usable = probe.is_dir() and os.access(probe, os.W_OK | os.X_OK)
+        except OSError:         # a name too long to look up
+            usable = False
+        if not usable:
             raise self.fail(self._option(name), allowed, text)
         return path
 
@@ -456,8 +459,11 @@ class _Checker:
         if not text or "\0" in text:
             raise self.fail(self._option(name), allowed, text)
         path = Path(text)
-        parent = path.parent
-        if path.is_dir() or not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        try:
+            usable = not path.is_dir() and path.parent.is_dir() and os.access(path.parent, os.W_OK | os.X_OK)
+        except OSError:         # a name too long to look up
+            usable = False
+        if not usable:
             raise self.fail(self._option(name), allowed, text)
         return path
 
