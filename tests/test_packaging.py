@@ -80,7 +80,7 @@ print(json.dumps(out))
     assert result.returncode == 0, result.stderr
     for command, (code, err) in json.loads(result.stdout).items():
         assert code == 2, (command, err)
-        assert err.count("\n") == 1 and err.startswith("wbc-push: "), (command, err)
+        assert err.count("\n") == 1 and err.startswith(f"wbc-push {command}: "), (command, err)
         assert "pip install 'wbc_push[plots]'" in err, (command, err)
     assert not (tmp_path / "o").exists()         # nothing ran before the error
 
