@@ -118,8 +118,10 @@ def test_a_state_of_python_lists_gives_the_command_its_arrays_give(g1, tasks):
                                    t=int(good.t * 1000) / 1000)
     from_lists, from_arrays = ctrl.step(as_lists), twin.step(dataclasses.replace(good, t=as_lists.t))
     assert not from_lists.safe_fallback and ctrl.stats.failure_reasons == {}
+    # (two controllers' ProxQP answers to the same problem differ in the last bits with where each one's
+    # workspace sits on the heap: docs/findings.md, "Knife-edge cells")
     for name in ("q", "dq", "tau"):
-        np.testing.assert_array_equal(getattr(from_lists, name), getattr(from_arrays, name))
+        np.testing.assert_allclose(getattr(from_lists, name), getattr(from_arrays, name), rtol=1e-9, atol=1e-9)
 
 
 def test_q_of_shape_1x29_gets_a_safe_command_of_shape_29(g1, tasks):
