@@ -218,7 +218,7 @@ def test_no_second_standing_step_within_the_cooldown_after_a_landing(make, tasks
 
 # --- walking ----------------------------------------------------------------------------------------
 
-def test_a_walk_starts_once_settled_on_both_feet_plays_its_pattern_and_ends_standing(make, tasks):
+def test_a_walk_starts_once_settled_plays_its_pattern_and_ends_standing(make, tasks):
     robot, locomotion = make()
     g = tasks.gait
     _run(robot, locomotion, 0, 1)
@@ -226,12 +226,10 @@ def test_a_walk_starts_once_settled_on_both_feet_plays_its_pattern_and_ends_stan
     assert locomotion.flags().walking            # asked for: the push monitor and the regulator know
     robot.settled = False
     assert [o.mode for _, o in _run(robot, locomotion, 1, 5, follow=False)] == [Mode.STAND] * 5
-    robot.settled, robot.stance = True, ("left",)                     # only one foot felt
-    assert [o.mode for _, o in _run(robot, locomotion, 6, 5, follow=False)] == [Mode.STAND] * 5
-    robot.stance = ("left", "right")
+    robot.settled = True
     start = {f: robot.sole_centre(f) for f in robot.soles}
     start_soles = {f: p.copy() for f, p in robot.soles.items()}
-    outputs = _run(robot, locomotion, 11, 3000, cog=True, until=lambda t, o: o.mode is Mode.STAND)
+    outputs = _run(robot, locomotion, 6, 3000, cog=True, until=lambda t, o: o.mode is Mode.STAND)
     t0 = outputs[0][0]
     assert outputs[0][1].mode is Mode.WALK                             # at the next update
     walking = [(t, o) for t, o in outputs if o.mode is Mode.WALK]
@@ -546,3 +544,20 @@ def test_a_walk_resumes_from_a_wide_stance_only_once_the_far_foot_has_stepped_in
     assert g.step_width - 1e-6 <= width <= st.resume_max_width
     # the walk starts only after the far foot's landing and rest_time_s at rest
     assert outputs[-1][0] - (far.start_time + far.duration) >= st.rest_time - 1e-9
+
+
+def test_a_walk_starts_from_a_long_stance_whose_rear_foot_is_not_felt_with_that_foot_first(make, tasks):
+    """After a long capture step the COG rests over the front foot and the rear one carries too little to be
+    felt (no anchor): the walk that resumes starts all the same, the rear foot placed by the leg kinematics,
+    and it is the rear foot that swings first (a walk that waited for both feet never started)."""
+    robot, locomotion = make()
+    _run(robot, locomotion, 0, 1)
+    robot.soles["right"] = robot.soles["right"] + np.array([0.28, 0.0, 0.0])    # the right foot 0.28 m ahead
+    robot.stance = ("right",)                                                    # only the front foot felt
+    robot.set_cog(np.array([robot.sole_centre("right")[0] - 0.03, 0.0]), np.zeros(2))
+    locomotion.walk(3)
+    outputs = _run(robot, locomotion, 1, 2000, cog=True, until=lambda t, o: o.swing is not None)
+    assert outputs[0][1].mode is Mode.WALK                     # at the next update, with one foot felt
+    first_swing = outputs[-1][1].swing
+    assert first_swing is not None and first_swing.foot == "left"
+    assert first_swing.position[0] == pytest.approx(robot.soles["left"][0], abs=1e-3)   # lifted where it stood

@@ -201,7 +201,11 @@ class Locomotion:
         g = self.gait_config
         params = GaitParameters(g.step_length, g.step_width, g.single_support, g.double_support, g.swing_height,
                                 self.robot.nominal_cog_height)
-        centres = self._steps.sole_centres(est.sole_positions)
+        # A foot on the floor that carries too little to be felt (the rear foot of a long stance, the COG over
+        # the front one) has no anchor: it starts where the leg kinematics put it, and it steps first.
+        soles = {f: est.sole_positions[f] if f in est.sole_positions
+                 else est.terms.contacts[self._sole_frames[f]].translation for f in self.feet}
+        centres = self._steps.sole_centres(soles)
         forward = self._heading[:2, 0]
         trailing = min(centres, key=lambda f: float(forward @ centres[f]))  # the foot behind steps first
         if abs(float(forward @ (centres["left"] - centres["right"]))) < g.side_by_side_tolerance:
@@ -222,9 +226,8 @@ class Locomotion:
 
     def _follow_gait(self, est: EstimatedState) -> tuple[np.ndarray | None, np.ndarray | None]:
         """The pattern's COG, stance and swing references; returns its ZMP rate and ZMP (None: no pattern)."""
-        if (self.mode in STANDING_MODES and self.walk_request is not None and est.settled
-                and len(est.stance) == len(self.feet)):
-            self._start_walking(est)    # (from both feet on the ground, where both soles are known)
+        if self.mode in STANDING_MODES and self.walk_request is not None and est.settled and est.stance:
+            self._start_walking(est)
         if self.mode is not Mode.WALK:
             self._swinging = None
             return None, None
