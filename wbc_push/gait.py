@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.signal import lfilter
 
 from wbc_push.physics import GRAVITY
 from wbc_push.types import other_foot
@@ -205,14 +206,14 @@ def lipm_from_zmp(zmp: np.ndarray, start_com: np.ndarray, omega: float, period: 
     the sample), the COG forwards from `start_com`, c_{k+1} = ξ_k + (c_k − ξ_k) e^{−ωT}; ċ = ω (ξ − c),
     c̈ = ω² (c − p)."""
     decay = math.exp(-omega * period)
-    dcm = np.empty_like(zmp)
-    dcm[-1] = zmp[-1]
-    for k in range(len(zmp) - 2, -1, -1):
-        dcm[k] = zmp[k] + (dcm[k + 1] - zmp[k]) * decay
+    # both recursions are first-order filters, y_j = (1 − d) u_j + d y_{j−1}: run as one compiled pass each
+    # (a Python loop over the samples took tens of ms per walk, in the tick the walk starts)
+    b, a = [1.0 - decay], [1.0, -decay]
+    backward = zmp[::-1]
+    dcm = lfilter(b, a, backward, axis=0, zi=decay * backward[:1])[0][::-1]
     com = np.empty_like(zmp)
     com[0] = start_com
-    for k in range(len(zmp) - 1):
-        com[k + 1] = dcm[k] + (com[k] - dcm[k]) * decay
+    com[1:] = lfilter(b, a, dcm[:-1], axis=0, zi=decay * com[:1])[0]
     com_velocity = omega * (dcm - com)
     com_acceleration = omega**2 * (com - zmp)
     return com, com_velocity, com_acceleration
