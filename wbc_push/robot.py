@@ -115,20 +115,7 @@ def load_robot(name_or_path: str) -> RobotSpec:
     path = resolve_data_file("robots", name_or_path)
     root = Section(path, load_toml(path))
     model_sec = root.section("model")
-    package = model_sec.string("package")
-    try:
-        share = package_share_dir(package)
-    except OSError as exc:     # not installed (FileNotFoundError), or a name the system cannot look up
-        raise ConfigError(path, "model.package", "an installed cmeel package", package) from exc
-    urdf_path = share / model_sec.string("urdf")
-    if not _is_file(urdf_path):
-        raise ConfigError(path, "model.urdf", f"a URDF file under {share}", model_sec.string("urdf"))
-
-    try:
-        full = pin.buildModelFromUrdf(str(urdf_path), pin.JointModelFreeFlyer())
-    except Exception as exc:  # Pinocchio raises ValueError, RuntimeError or its own for a file it cannot read
-        raise ConfigError(path, "model.urdf", f"a URDF file Pinocchio can read ({type(exc).__name__})",
-                          model_sec.string("urdf")) from exc
+    share, urdf_path, full = _urdf_model(path, model_sec)
     urdf_joints = [full.names[i] for i in range(2, full.njoints)]
     joints = root.section("joints")
     names = joints.strings("names")
@@ -161,23 +148,7 @@ def load_robot(name_or_path: str) -> RobotSpec:
         if np.any(arr < 0):
             raise ConfigError(path, f"joints.{key}", "non-negative numbers", arr.tolist())
 
-    feet_sec = root.section("feet")
-    feet = []
-    for foot in FOOT_NAMES:
-        fs = feet_sec.section(foot)
-        link = fs.string("link")
-        if not full.existFrame(link):
-            raise ConfigError(path, f"feet.{foot}.link", "a link of the URDF", link)
-        poly = fs.array("sole_polygon")
-        if poly.ndim != 2 or poly.shape[1] != 2 or poly.shape[0] < 3 or not _polygon_is_ccw_convex(poly):
-            raise ConfigError(path, f"feet.{foot}.sole_polygon",
-                              "a convex counter-clockwise list of at least 3 [x, y] points", poly.tolist())
-        hip = fs.string("hip_joint")
-        if not full.existJointName(hip):
-            raise ConfigError(path, f"feet.{foot}.hip_joint", "a joint of the URDF (the leg's first)", hip)
-        spec = FootSpec(foot, link, fs.array("sole_offset", (3,)), poly, hip)
-        feet.append(dataclasses.replace(spec, leg_length=_leg_length(full, q_standing, spec)))
-
+    feet = _feet(path, root.section("feet"), full, q_standing)
     sensors = root.section("sensors")
     imu_link = sensors.string("imu_link")
     if not full.existFrame(imu_link):
@@ -210,6 +181,44 @@ def load_robot(name_or_path: str) -> RobotSpec:
     )
     check_known_keys(root)
     return spec
+
+
+def _urdf_model(path: Path, model_sec: Section) -> tuple[Path, Path, pin.Model]:
+    """The `[model]` table's package share folder, URDF path and the URDF's Pinocchio model (free-flyer)."""
+    package = model_sec.string("package")
+    try:
+        share = package_share_dir(package)
+    except OSError as exc:     # not installed (FileNotFoundError), or a name the system cannot look up
+        raise ConfigError(path, "model.package", "an installed cmeel package", package) from exc
+    urdf_path = share / model_sec.string("urdf")
+    if not _is_file(urdf_path):
+        raise ConfigError(path, "model.urdf", f"a URDF file under {share}", model_sec.string("urdf"))
+    try:
+        full = pin.buildModelFromUrdf(str(urdf_path), pin.JointModelFreeFlyer())
+    except Exception as exc:  # Pinocchio raises ValueError, RuntimeError or its own for a file it cannot read
+        raise ConfigError(path, "model.urdf", f"a URDF file Pinocchio can read ({type(exc).__name__})",
+                          model_sec.string("urdf")) from exc
+    return share, urdf_path, full
+
+
+def _feet(path: Path, feet_sec: Section, full: pin.Model, q_standing: np.ndarray) -> list[FootSpec]:
+    """The `[feet.left]` and `[feet.right]` tables, checked against the URDF, with each leg's length."""
+    feet = []
+    for foot in FOOT_NAMES:
+        fs = feet_sec.section(foot)
+        link = fs.string("link")
+        if not full.existFrame(link):
+            raise ConfigError(path, f"feet.{foot}.link", "a link of the URDF", link)
+        poly = fs.array("sole_polygon")
+        if poly.ndim != 2 or poly.shape[1] != 2 or poly.shape[0] < 3 or not _polygon_is_ccw_convex(poly):
+            raise ConfigError(path, f"feet.{foot}.sole_polygon",
+                              "a convex counter-clockwise list of at least 3 [x, y] points", poly.tolist())
+        hip = fs.string("hip_joint")
+        if not full.existJointName(hip):
+            raise ConfigError(path, f"feet.{foot}.hip_joint", "a joint of the URDF (the leg's first)", hip)
+        spec = FootSpec(foot, link, fs.array("sole_offset", (3,)), poly, hip)
+        feet.append(dataclasses.replace(spec, leg_length=_leg_length(full, q_standing, spec)))
+    return feet
 
 
 def _leg_length(model: pin.Model, q_standing: np.ndarray, foot: FootSpec) -> float:
