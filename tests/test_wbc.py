@@ -210,12 +210,12 @@ def _warm_start_sequence():
 
 
 def test_a_warm_start_that_fails_is_solved_again_from_scratch(g1, tasks):
-    """A stored sequence of QP inputs (tests/data/warm_start_sequence.npz, after a walking capture step of the
+    """A stored sequence of QP inputs (tests/data/warm_start_sequence.json.gz, after a walking capture step of the
     demo's walking push): warm-started with the first tick's preconditioner, ProxQP reported feasible problems
     of it infeasible. Replayed through a new QP, those solves are retried from scratch (`retries`), and every
     tick returns a solution (none would have given the safe command), the one a fresh solver finds."""
     sequence = _warm_start_sequence()
-    data = dict(np.load(sequence.OUT))
+    data = sequence.load()
     qp, solutions, retries = sequence.replay(data, g1, tasks)
     assert qp.solver.retries == retries[-1] > 0, "the stored sequence no longer fails a warm start: record it again"
     assert all(s.ok for s in solutions), [s.status for s in solutions if not s.ok]

@@ -1,4 +1,4 @@
-"""Records `warm_start_sequence.npz` for tests/test_wbc.py: the whole-body QP's inputs (configuration,
+"""Records `warm_start_sequence.json.gz` for tests/test_wbc.py: the whole-body QP's inputs (configuration,
 velocity, references) tick by tick after a walking capture step, where warm-started ProxQP solves failed.
 
 The trial is the demo's walking push (6 steps, pushed from the front at 0.3 m/s in the middle of the left
@@ -12,6 +12,8 @@ same retries (checked here before writing).
 
 from __future__ import annotations
 
+import gzip
+import json
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +24,7 @@ from wbc_push.taskfile import TaskConfig, load_tasks
 from wbc_push.wbc.qp import WbcSolution, WholeBodyQP
 from wbc_push.wbc.terms import compute_model_terms
 
-OUT = Path(__file__).with_name("warm_start_sequence.npz")
+OUT = Path(__file__).with_name("warm_start_sequence.json.gz")   # JSON floats round-trip exactly
 FEET = ("left", "right")
 
 
@@ -43,6 +45,21 @@ def _row(info) -> dict[str, np.ndarray]:
         "momentum_weight": np.array(ref.momentum.weight),
         "zmp_rate": np.full(2, np.nan) if ref.zmp_rate is None else ref.zmp_rate, "zmp": ref.zmp,
     }
+
+
+def save(data: dict[str, np.ndarray], path: Path = OUT) -> None:
+    """The arrays as gzipped JSON: per key its dtype, shape and values."""
+    text = json.dumps({k: {"dtype": v.dtype.str, "shape": list(v.shape), "values": v.ravel().tolist()}
+                       for k, v in data.items()})
+    with gzip.open(path, "wt", encoding="utf-8") as f:
+        f.write(text)
+
+
+def load(path: Path = OUT) -> dict[str, np.ndarray]:
+    """The arrays `save` wrote."""
+    with gzip.open(path, "rt", encoding="utf-8") as f:
+        raw = json.load(f)
+    return {k: np.array(v["values"], dtype=v["dtype"]).reshape(v["shape"]) for k, v in raw.items()}
 
 
 def references(data: dict[str, np.ndarray], k: int) -> WholeBodyReferences:
@@ -111,5 +128,5 @@ if __name__ == "__main__":
     _, solutions, replayed = replay(arrays, g1, default)
     assert all(s.ok for s in solutions)
     assert replayed == arrays["retries"].tolist(), (replayed, arrays["retries"].tolist())
-    np.savez_compressed(OUT, **arrays)
+    save(arrays)
     print(f"{OUT}: {len(arrays['q'])} ticks, {arrays['retries'][-1]} retries, {OUT.stat().st_size} bytes")
