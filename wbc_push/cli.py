@@ -474,13 +474,17 @@ class _Checker:
         self.number("start_x", metres, lambda x: abs(x) <= START_LIMIT_M)
         self.number("start_y", metres, lambda x: abs(x) <= START_LIMIT_M)
 
+    def _data_file(self, kind: str, flag: str, text: str) -> None:
+        """`text` names a shipped file of `kind` ("robots", "tasks") or is the path of one."""
+        try:
+            resolve_data_file(kind, text)
+        except ConfigError:
+            raise self.fail(flag, f"one of {shipped_names(kind)} or the path of a {kind[:-1]} file (.toml)",
+                            text) from None
+
     def robot(self) -> RobotSpec:
         text = self.args.robot
-        try:
-            resolve_data_file("robots", text)
-        except ConfigError:
-            raise self.fail("--robot", f"one of {shipped_names('robots')} or the path of a robot file (.toml)",
-                            text) from None
+        self._data_file("robots", "--robot", text)
         try:
             return load_robot(text)
         except ConfigError as exc:
@@ -488,11 +492,7 @@ class _Checker:
 
     def tasks(self, table: str | None = None) -> TaskConfig:
         text = self.args.tasks
-        try:
-            resolve_data_file("tasks", text)
-        except ConfigError:
-            raise self.fail("--tasks", f"one of {shipped_names('tasks')} or the path of a task file (.toml)",
-                            text) from None
+        self._data_file("tasks", "--tasks", text)
         try:
             tasks = load_tasks(text)
             if table is not None:
