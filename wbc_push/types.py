@@ -39,17 +39,6 @@ class RobotState:
     imu_acc: np.ndarray   # m/s^2 specific force, IMU frame
     foot_wrenches: np.ndarray | None = None
 
-    def is_finite(self) -> bool:
-        """True when `t` and every reading are finite numbers (False for anything that is not a number).
-        The controller checks much more at its door (`wbc_push.validation.checked_state`)."""
-        readings = [self.t, self.q, self.dq, self.tau, self.imu_quat, self.imu_gyro, self.imu_acc]
-        if self.foot_wrenches is not None:
-            readings.append(self.foot_wrenches)
-        try:
-            return all(bool(np.isfinite(np.asarray(r, dtype=float)).all()) for r in readings)
-        except (TypeError, ValueError, OverflowError):
-            return False
-
 
 @dataclass(frozen=True)
 class JointCommand:
