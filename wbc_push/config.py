@@ -47,7 +47,7 @@ def load_toml(path: Path) -> dict[str, Any]:
         raise ConfigError(path, "<file>", f"a readable TOML file ({exc.strerror or exc})") from exc
 
 
-def _is_file(path: Path) -> bool:
+def is_file(path: Path) -> bool:
     """Whether `path` is a file; a name the system cannot even look up (too long) is not one."""
     try:
         return path.is_file()
@@ -78,11 +78,11 @@ def resolve_data_file(kind: str, name_or_path: str, relative_to: Path | None = N
     if candidate.suffix == ".toml":
         if relative_to is not None and not candidate.is_absolute():
             candidate = relative_to / candidate
-        if not _is_file(candidate):
+        if not is_file(candidate):
             raise ConfigError(candidate, "<file>", f"an existing {kind[:-1]} file")
         return candidate
     path = data_dir(kind) / f"{name_or_path}.toml"
-    if not _is_file(path):
+    if not is_file(path):
         raise ConfigError(path, "<file>", f"one of {shipped_names(kind)} or a path to a .toml file", name_or_path)
     return path
 

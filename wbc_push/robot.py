@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from wbc_push.config import ConfigError, Section, check_known_keys, load_toml, resolve_data_file
+from wbc_push.config import ConfigError, Section, check_known_keys, is_file, load_toml, resolve_data_file
 
 FOOT_NAMES = ("left", "right")
 
@@ -93,13 +93,6 @@ class RobotSpec:
     def body_names(self) -> tuple[str, ...]:
         """The URDF's links, in its order: the bodies a push can be applied to (the simulation's bodies)."""
         return tuple(f.name for f in self.model.frames if f.type == pin.FrameType.BODY)
-
-
-def _is_file(path: Path) -> bool:
-    try:
-        return path.is_file()
-    except OSError:    # a name too long to look up
-        return False
 
 
 def _polygon_is_ccw_convex(poly: np.ndarray) -> bool:
@@ -191,7 +184,7 @@ def _urdf_model(path: Path, model_sec: Section) -> tuple[Path, Path, pin.Model]:
     except OSError as exc:     # not installed (FileNotFoundError), or a name the system cannot look up
         raise ConfigError(path, "model.package", "an installed cmeel package", package) from exc
     urdf_path = share / model_sec.string("urdf")
-    if not _is_file(urdf_path):
+    if not is_file(urdf_path):
         raise ConfigError(path, "model.urdf", f"a URDF file under {share}", model_sec.string("urdf"))
     try:
         full = pin.buildModelFromUrdf(str(urdf_path), pin.JointModelFreeFlyer())
