@@ -114,6 +114,26 @@ def test_infeasible_problem_is_reported_not_returned(g1, tasks):
     assert sol.tau is None and sol.acceleration is None
 
 
+def test_a_joint_past_its_limit_whose_brake_the_torques_cannot_give_is_solved_without_the_joint_bounds(g1, tasks):
+    """An impact has pushed the right ankle roll 2 cm past its limit at 5 rad/s: the acceleration that brings
+    it back within the horizon needs more than its 35 N m, so the whole problem has no solution. The answer
+    comes from the problem without the joint bounds, marked relaxed, inside every torque and contact row."""
+    qp = _standing_qp(g1, tasks.wbc)
+    i = g1.joint_names.index("right_ankle_roll_joint")
+    q, v = standing_configuration(g1), np.zeros(g1.model.nv)
+    q[7 + i], v[6 + i] = g1.q_max[i] + 0.02, 5.0
+    terms = compute_model_terms(g1.model, g1.model.createData(), q, v, qp.contact_frames, qp.orientation_frames)
+    references = _references(terms)
+    qp.set_references(references)
+    assert not qp.solver.solve(qp.build(terms, STANCE)).solved        # the full problem: no solution
+    sol = qp.solve(terms, references)
+    assert sol.ok and sol.relaxed
+    assert np.all(np.abs(sol.tau) <= tasks.wbc.torque_limit_scale * g1.tau_max + 1e-6)
+    # ... while a state inside the limits is solved with them
+    calm = _terms(g1, qp)
+    assert not qp.solve(calm, _references(calm)).relaxed
+
+
 def _single_support_references(terms):
     """Stand on the left foot with the COG over its sole centre; the right sole held 2 cm above where it is."""
     left, right = terms.contacts["left_sole"].translation, terms.contacts["right_sole"].translation

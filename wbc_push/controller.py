@@ -52,6 +52,7 @@ class ControllerStats:
     stream_interruptions: int = 0  # a sample after a gap longer than stream.max_gap_s (or that far back)
     internal_errors: int = 0      # an exception inside the tick: answered with the safe command, logged
     restarts: int = 0             # the stages started afresh (after an interruption or an internal error)
+    qp_relaxed: int = 0           # ticks solved only without the joint bounds (`WholeBodyQP.solve`)
     last_status: str = ""
     failure_reasons: dict[str, int] = field(default_factory=dict)
 
@@ -177,6 +178,11 @@ class PushRecoveryController:
         times["qp_build"], times["qp_solve"] = solution.build_time_s, solution.solve_time_s
         self.stats.last_status = solution.status
         if solution.ok:
+            if solution.relaxed:
+                self.stats.qp_relaxed += 1
+                if self.stats.qp_relaxed in (1, 10, 100, 1000):
+                    log.warning("QP solved without the joint bounds at t=%s (a joint past its limit; %d so far)",
+                                self.clock.last_t, self.stats.qp_relaxed)
             command = integrate_command(self.robot, state.q, state.dq, solution.acceleration[6:], solution.tau,
                                         self.control_period)
             self._last_tau = command.tau

@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -82,6 +83,7 @@ class WbcSolution:
     wrenches: dict[str, np.ndarray] = field(default_factory=dict)
     build_time_s: float = 0.0
     solve_time_s: float = 0.0
+    relaxed: bool = False        # solved only without the joint bounds (see `WholeBodyQP.solve`)
 
 
 class WholeBodyQP:
@@ -259,13 +261,25 @@ class WholeBodyQP:
 
     def solve(self, terms: ModelTerms, references: WholeBodyReferences) -> WbcSolution:
         """One tick: the tasks take `references`, the problem is built at `terms` for the references' stance
-        and solved; an answer that breaks a torque or contact row is reported, not returned."""
+        and solved; an answer that breaks a torque or contact row is reported, not returned.
+
+        A joint past its position limit, or fast near it (an impact pushes an ankle roll over it), asks for a
+        braking acceleration its torque limit may not give: the problem has no solution. It is then solved
+        once more without the joint bounds (torque and contact rows unchanged); the command is clipped to the
+        position and velocity limits anyway (`wbc_push.command`)."""
         start = time.perf_counter()
         self.set_references(references)
         stance = references.stance
         problem = self.build(terms, stance)
         build_time = time.perf_counter() - start
         result = self.solver.solve(problem)
+        relaxed = False
+        if not result.solved or result.x is None:
+            problem.lb[BASE_DOFS:self.nv], problem.ub[BASE_DOFS:self.nv] = -INFINITY, INFINITY
+            first = result
+            result = self.solver.solve(problem)
+            result = dataclasses.replace(result, solve_time_s=first.solve_time_s + result.solve_time_s)
+            relaxed = True
         if not result.solved or result.x is None:
             return WbcSolution(False, result.status, None, None, build_time_s=build_time,
                                solve_time_s=result.solve_time_s)
@@ -277,4 +291,5 @@ class WholeBodyQP:
                                solve_time_s=result.solve_time_s)
         tau = self.torques(terms, x, problem)
         wrenches = {s: x[self.nv + WRENCH * i: self.nv + WRENCH * (i + 1)].copy() for i, s in enumerate(stance)}
-        return WbcSolution(True, result.status, x[: self.nv].copy(), tau, wrenches, build_time, result.solve_time_s)
+        return WbcSolution(True, result.status, x[: self.nv].copy(), tau, wrenches, build_time, result.solve_time_s,
+                           relaxed)
