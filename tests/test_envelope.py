@@ -381,13 +381,13 @@ def test_executor_choices_are_checked(tmp_path):
 
 
 def test_envelope_cli_on_the_g1(tmp_path, capsys):
-    # 4 standing trials (1.2, 0.6, 0.3, 0.45 m/s), the falls among them short: about 10 s
+    # 4 standing trials (1.2, 0.6, 0.9, 1.05 m/s), the falls among them short: about 10 s
     assert main(["envelope", "--gait", "stand", "--variants", "full", "--directions", "1", "--tolerance", "0.2",
                  "--workers", "1", "--out", str(tmp_path), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     (row,) = out["rows"]
     assert row["variant"] == "full" and row["direction_deg"] == 0.0 and row["trials"] >= 3
-    assert 0.1 <= row["dv_max_mps"] <= 0.6
+    assert 0.6 <= row["dv_max_mps"] < 1.2              # forward, the steps catch more than the ankle's 0.33
     assert row["bound_dv0_mps"] == pytest.approx(0.33, abs=0.03)
     assert row["bound_dv0_mps"] < row["bound_dv1_mps"] < row["bound_dvN_mps"]
     assert row["fraction_of_bound_0"] == pytest.approx(row["dv_max_mps"] / row["bound_dv0_mps"], abs=1e-3)

@@ -76,7 +76,7 @@ def test_broken_robot_file_names_file_and_key(tmp_path, old, new, key):
 
 
 def test_missing_key_is_named(tmp_path):
-    path = _broken_copy(tmp_path, "min_step_time_s = 0.35\n", "")
+    path = _broken_copy(tmp_path, "min_step_time_s = 0.28\n", "")
     with pytest.raises(ConfigError, match=re.escape("balance.min_step_time_s")):
         load_robot(str(path))
 

@@ -140,6 +140,10 @@ class StepController:
         crossing = side * float(offset[1]) < self.limits.lateral_minimum(float(offset[0]))
         return float(np.linalg.norm(target - landing)), crossing
 
+    def crosses(self, xi: np.ndarray, centres: dict[str, np.ndarray], swing: str, duration: float) -> bool:
+        """Whether a step of `swing` toward ξ_td would cross the legs (see `_step_toward`)."""
+        return self._step_toward(xi, centres, swing, duration)[1]
+
     def capture_error(self, xi: np.ndarray, centres: dict[str, np.ndarray], swing: str, duration: float) -> float:
         """How far the landing point of a step with `swing` falls short of ξ_td (0: it captures the LIPM)."""
         return self._step_toward(xi, centres, swing, duration)[0]
