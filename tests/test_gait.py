@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -12,10 +13,14 @@ from wbc_push.gait import (
     GaitPlayer,
     StepAdjustment,
     plan_footsteps,
+    steps_to_goal,
+    stride_phase,
+    support_of_stride_phase,
     swing_trajectory,
     walking_pattern,
 )
 from wbc_push.sim.trial import TrialSpec, run_trial
+from wbc_push.types import other_foot
 
 PARAMS = GaitParameters(step_length=0.15, step_width=0.237, single_support=0.5, double_support=0.15,
                         swing_height=0.05, cog_height=0.666)
@@ -55,6 +60,50 @@ def test_a_walk_from_feet_far_apart_fore_aft_steps_at_most_a_stride():
         start[step.side] = step.position
     assert steps[0].position[0] == pytest.approx(rear[0] + 2.0 * PARAMS.step_length)   # short of front + 0.15
     assert steps[1].position[0] == pytest.approx(steps[0].position[0] + PARAMS.step_length)  # then the usual
+
+
+@pytest.mark.parametrize(("rear", "front", "goal_x", "goal_y"), [
+    (0.0, 0.0, 0.60, 0.0),       # side by side, four whole steps
+    (0.0, 0.0, 0.52, 0.0),       # ... a distance that is no whole number of steps: four shorter ones
+    (-0.25, 0.05, 0.50, 0.0),    # after a long capture step: the rear foot first, a stride at most
+    (0.0, 0.10, 0.70, 0.12),     # off the walk's line sideways
+])
+def test_a_walk_to_a_goal_ends_with_the_cog_there_in_steps_no_longer_than_the_gaits(rear, front, goal_x, goal_y):
+    left, right = np.array([rear, 0.1185]), np.array([front, -0.1185])
+    goal = np.array([goal_x, goal_y])
+    n, length, centre = steps_to_goal(left, right, goal, PARAMS, "left")
+    assert n >= 1 and 0.0 < length <= PARAMS.step_length + 1e-12 and centre == pytest.approx(goal_y)
+    steps = plan_footsteps(left, right, n, dataclasses.replace(PARAMS, step_length=length), "left",
+                           centre_line=centre)
+    np.testing.assert_allclose(0.5 * (steps[-1].position + steps[-2].position), goal, atol=1e-9)
+    fewer = plan_footsteps(left, right, n - 1, PARAMS, "left") if n > 1 else None
+    if fewer is not None:                 # one step fewer, each as long as the gait's, falls short
+        assert 0.5 * (fewer[-1].position[0] + fewer[-2].position[0]) < goal_x - 1e-9
+    feet = {"left": left, "right": right}
+    for step in steps[:-1]:               # sideways, every step keeps the gait's width within the shift's share
+        width = abs(step.position[1] - feet[other_foot(step.side)][1])
+        assert abs(width - PARAMS.step_width) <= abs(goal_y) / n + 0.01 + 1e-9
+        feet[step.side] = step.position
+
+
+def test_a_walk_to_a_goal_it_stands_at_takes_no_step():
+    left, right = np.array([0.30, 0.1185]), np.array([0.30, -0.1185])
+    assert steps_to_goal(left, right, np.array([0.32, 0.0]), PARAMS, "left")[0] == 0
+
+
+@pytest.mark.parametrize("support", ["left", "right"])
+def test_swing_phases_map_to_stride_phases_and_back(support):
+    for fraction in (0.0, 0.1, 0.3, 0.5, 0.8):
+        phase = stride_phase(support, fraction, PARAMS.single_support, PARAMS.double_support)
+        assert 0.0 <= phase < 1.0
+        foot, back = support_of_stride_phase(phase, PARAMS.single_support, PARAMS.double_support)
+        assert foot == support and back == pytest.approx(fraction, abs=1e-12)
+    step = PARAMS.single_support + PARAMS.double_support
+    assert stride_phase("right", 0.0, PARAMS.single_support, PARAMS.double_support) == pytest.approx(0.5)
+    in_double_support = (PARAMS.single_support + 0.5 * PARAMS.double_support) / (2 * step)
+    assert support_of_stride_phase(in_double_support, PARAMS.single_support, PARAMS.double_support) is None
+    with pytest.raises(ValueError, match="swing fraction"):
+        stride_phase(support, 1.0, PARAMS.single_support, PARAMS.double_support)
 
 
 def test_lipm_holds_and_the_pattern_starts_and_ends_at_rest():

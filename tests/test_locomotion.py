@@ -216,6 +216,26 @@ def test_no_second_standing_step_within_the_cooldown_after_a_landing(make, tasks
     assert t2 - landing < st.recent_landing and second.swing == first.stance
 
 
+@pytest.mark.parametrize(("xi_offset", "steps"), [((0.25, -0.06), True), ((0.0, 0.25), False)])
+def test_a_standing_step_starts_with_one_foot_unloaded_only_when_that_foot_is_the_one_to_lift(make, tasks,
+                                                                                            xi_offset, steps):
+    """A push that loads the left foot and lifts the right off the floor: ξ ahead of the feet is caught by the
+    unloaded right foot at once (it is free to go); ξ beyond the loaded left foot's outer edge could only be
+    caught by the left foot (the right one would cross it), which carries the robot: no step."""
+    robot, locomotion = make()
+    _run(robot, locomotion, 0, 5)                             # standing on both feet
+    robot.stance = ("left",)
+    middle = 0.5 * (robot.sole_centre("left") + robot.sole_centre("right"))
+    robot.set_capture_point(middle + np.array(xi_offset))
+    outputs = _run(robot, locomotion, 5, 40, follow=False)
+    stepped = [o for _, o in outputs if o.mode is Mode.CAPTURE_STEP]
+    assert bool(stepped) == steps
+    if steps:
+        assert stepped[0].capture.swing == "right" and stepped[0].stance == ("left",)
+    else:
+        assert locomotion.capture_steps == []
+
+
 # --- walking ----------------------------------------------------------------------------------------
 
 def test_a_walk_starts_once_settled_plays_its_pattern_and_ends_standing(make, tasks):
@@ -300,6 +320,7 @@ def test_a_push_while_walking_steps_resumes_after_the_landing_and_walks_on_once_
     k, last = _walk_to(robot, locomotion, 4, 0.2)
     swing = last.swing.foot
     planned = locomotion.gait.pattern.footsteps[0].position
+    goal = 0.5 * (locomotion.gait.pattern.footsteps[-1].position + locomotion.gait.pattern.footsteps[-2].position)
     # pushed from behind: the estimate runs 0.5 m/s ahead of the pattern, ξ 13 cm ahead of the plan's
     push = PushState(True, 0.0, PushClass.BACK, 0.06, k * PERIOD)
     outputs = _pushed_walk(robot, locomotion, k, push, np.array([0.5, 0.0]), 100,
@@ -332,8 +353,15 @@ def test_a_push_while_walking_steps_resumes_after_the_landing_and_walks_on_once_
     t_walk, out = outputs[-1]
     assert out.mode is Mode.WALK and all(o.mode is Mode.RESUME for _, o in outputs[:-1])
     assert st.rest_time - 1e-9 <= t_walk - rest_from <= st.rest_time + 2 * PERIOD
-    # the steps that were left (the first swing never landed as planned: all four) and the closing one
-    assert len(locomotion.gait.pattern.footsteps) == 4 + 1 and len(locomotion.capture_steps) == 1
+    # the rest of the walk goes to the first walk's goal from where the capture step landed (beyond the plan:
+    # fewer steps than the four left, none longer than the gait's), and closes with the feet side by side there
+    steps = locomotion.gait.pattern.footsteps
+    assert 1 + 1 <= len(steps) <= 4 + 1 and len(locomotion.capture_steps) == 1
+    np.testing.assert_allclose(0.5 * (steps[-1].position + steps[-2].position), goal, atol=1e-6)
+    landed = {f: robot.sole_centre(f) for f in ("left", "right")}
+    for step in steps[:-1]:
+        assert step.position[0] - landed[other_foot(step.side)][0] <= tasks.gait.step_length + 1e-9
+        landed[step.side] = step.position
 
 
 def test_a_capture_step_at_heading_60_is_the_one_at_heading_0_turned_about_the_stance_foot(make, tasks):
@@ -495,7 +523,9 @@ def test_a_walking_capture_step_after_the_push_state_cleared_needs_the_push_memo
     """The slow walk's case: CMP − ZMP falls back when the push ends, and ξ crosses the toe only after that.
     Within `walking_push_memory_s` of the push state clearing that still starts a capture step; without a
     memory (the default gait's) the walk is left to the pattern."""
-    stepping = dataclasses.replace(tasks.stepping, walking_push_memory=memory)
+    # (the support grown by 2 cm: early in a swing the pattern's own ξ is within 2 cm of the stance toe, and
+    # the case here is a push that takes it out only after the push state cleared)
+    stepping = dataclasses.replace(tasks.stepping, walking_push_memory=memory, support_margin=-0.02)
     robot, locomotion = make(stepping=stepping)
     k, last = _walk_to(robot, locomotion, 4, 0.1)
     push = PushState(True, 0.0, PushClass.BACK, 0.06, k * PERIOD)

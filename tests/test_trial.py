@@ -104,6 +104,23 @@ def test_a_walking_trial_past_its_capture_step_budget_is_decided_at_once(g1, sho
     assert run.sim.time < run.window_end - 0.5
 
 
+@pytest.mark.parametrize("resume", [True, False])
+def test_a_walking_trial_recovers_only_by_walking_on_to_its_goal(g1, short_window, resume):
+    """Pushed from behind early in a swing, the robot stops with a capture step short of where the walk was
+    to end. Walking on, it reaches that goal: recovered. Told not to walk on (`resume_walking` false), it
+    stands up and at rest, but short of the goal: not recovered."""
+    tasks = short_window.with_controller(stepping=dataclasses.replace(short_window.stepping, resume_walking=resume))
+    result = run_trial(TrialSpec(gait="walk", steps=4, phase=0.1, push=PushRequest("pelvis", 180.0, 0.6, 0.1)),
+                       g1, tasks, metrics=True, stop_when_decided=True)
+    assert not result.fell and result.metrics["capture_steps"] >= 1
+    error = result.metrics["goal_error_m"]
+    if resume:
+        assert result.recovered and error < 0.05
+    else:
+        assert not result.recovered and error > short_window.gait.step_length
+        assert result.final_com_speed_mps < short_window.trial.rest_velocity
+
+
 # --- the start pose: pushes, log and metrics in the start heading frame --------------------------
 def test_push_directions_are_relative_to_the_start_heading(g1):
     push = PushRequest("pelvis", 0.0, 0.2, 0.1)
@@ -190,8 +207,9 @@ def test_push_bounds_are_along_the_push_relative_to_the_heading(g1, tasks):
         for _ in range(5):      # held in the standing posture: the soles on the floor
             sim.step()
     for direction in (0.0, 90.0, 225.0):
-        level, turned = (push_bounds(sim, direction, g1, 3) for sim in sims)
-        assert turned["bound_dv0_mps"] == pytest.approx(level["bound_dv0_mps"], abs=1e-3), direction
+        level, turned = (push_bounds(sim, direction, g1, tasks) for sim in sims)
+        for key in ("bound_dv0_mps", "bound_dv1_mps", "bound_dvN_mps"):
+            assert turned[key] == pytest.approx(level[key], abs=2e-3), (direction, key)
 
 
 @pytest.mark.parametrize(("spec", "field"), [

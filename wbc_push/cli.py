@@ -30,6 +30,7 @@ from pathlib import Path
 from wbc_push.config import ConfigError, resolve_data_file, shipped_names
 from wbc_push.envelope import EXECUTORS
 from wbc_push.extras import MissingExtraError
+from wbc_push.gait import stride_phase
 from wbc_push.output import json_text
 from wbc_push.robot import RobotSpec, load_robot
 from wbc_push.sim.trial import GAITS, PushRequest, TrialResult, TrialSpec, run_trial
@@ -164,7 +165,9 @@ def push_payload(result: TrialResult, push: PushRequest) -> dict:
             "final_com_speed_mps": result.final_com_speed_mps, "estimator": m.get("estimator"),
             "detection": m.get("detection"), "am_decay_s": m.get("am_decay_s"), "zmp_p2p_m": m.get("zmp_p2p_m"),
             "steps_taken": m.get("steps_taken"), "step_extension_m": m.get("step_extension_m"),
-            "bound_dv1_mps": m.get("bound_dv1_mps"), "bound_dvN_mps": m.get("bound_dvN_mps")}
+            "bound_dv1_mps": m.get("bound_dv1_mps"), "bound_dvN_mps": m.get("bound_dvN_mps"),
+            **({"capture_steps": m.get("capture_steps"), "goal_error_m": m.get("goal_error_m"),
+                "distance_m": m.get("distance_m")} if "goal_error_m" in m else {})}
 
 
 def cmd_push(args: argparse.Namespace) -> int:
@@ -208,7 +211,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_envelope(args: argparse.Namespace) -> int:
-    from wbc_push.analysis.envelope_plots import text_table, write_figures, write_summary
+    from wbc_push.analysis.envelope_plots import swing_phase_table, text_table, write_figures, write_summary
     from wbc_push.envelope import (
         TrialCellEvaluator,
         directions,
@@ -243,7 +246,8 @@ def cmd_envelope(args: argparse.Namespace) -> int:
     figures = write_figures(rows, out)
     command = (f"wbc-push envelope --robot {args.robot} --tasks {args.tasks} --gait {args.gait} "
                f"--variants {','.join(variants)} --directions {args.directions}"
-               + (f" --phases {','.join(f'{p:g}' for p in phases)}" if args.gait == "walk" else "")
+               + ((f" --swing-phases {','.join(f'{p:g}' for p in args.swing_phases)}" if args.swing_phases else
+                   f" --phases {','.join(f'{p:g}' for p in phases)}") if args.gait == "walk" else "")
                + f" --seeds {args.seeds}{' --noise' if args.noise else ''} --body {args.body}"
                f" --push-duration {args.push_duration} --high {args.high}"
                f" --tolerance {args.tolerance} --workers {args.workers} --executor {args.executor}"
@@ -263,7 +267,13 @@ def cmd_envelope(args: argparse.Namespace) -> int:
              f"y {args.start_y:g} m (the CSV's yaw_deg column; a resumed run at another yaw runs its own cells)",
              f"wall time of this run: {elapsed:.0f} s on {args.workers} worker(s)"
              + (f"; {resumed} of {len(cells)} cells resumed from an earlier run" if resumed else "")]
-    summary = write_summary(out, rows, figures, command, notes)
+    sections = []
+    if args.gait == "walk":
+        gait = load_tasks(args.tasks).gait
+        sections.append(("By support foot", "Each walking cell by the foot it stood on when the push began and the "
+                         "fraction of that single support; inward = toward the stance foot's side.\n\n"
+                         + swing_phase_table(rows, gait.single_support, gait.double_support)))
+    summary = write_summary(out, rows, figures, command, notes, sections)
     if args.json:
         print(json_text({"rows": rows, "csv": str(out / "envelope.csv"), "summary": str(summary),
                          "figures": [str(f) for f in figures], "elapsed_s": round(elapsed, 1),
@@ -368,6 +378,9 @@ def build_parser() -> argparse.ArgumentParser:
     envelope.add_argument("--phases", default="0,0.25,0.5,0.75",
                           help="walking: comma-separated stride phases of the push, each in [0, 1) (standing "
                                "uses phase 0)")
+    envelope.add_argument("--swing-phases", default=None, metavar="FRACTIONS",
+                          help="walking, instead of --phases: comma-separated fractions of a single support, each "
+                               "in [0, 1), run in both feet's single supports (IHMC's push protocol: 0.1,0.3,0.5,0.8)")
     envelope.add_argument("--seeds", default="1", metavar="N", help="seeds 0..N-1 per cell; dv_max is their minimum")
     envelope.add_argument("--noise", action="store_true",
                           help="sensor noise ([sim.noise] of the task file), drawn per seed; without it every "
@@ -572,6 +585,20 @@ def validate_args(args: argparse.Namespace) -> argparse.Namespace:
         if not all(0.0 <= p < 1.0 for p in phases) or len(set(phases)) != len(phases):   # (NaN fails the range)
             raise c.fail("--phases", allowed, args.phases)
         args.phases = phases
+        if args.swing_phases is not None:
+            allowed = "comma-separated distinct fractions of a single support, each in [0, 1)"
+            try:
+                swing = [float(p) for p in args.swing_phases.split(",")]
+            except ValueError:
+                raise c.fail("--swing-phases", allowed, args.swing_phases) from None
+            if not all(0.0 <= p < 1.0 for p in swing) or len(set(swing)) != len(swing):
+                raise c.fail("--swing-phases", allowed, args.swing_phases)
+            if args.gait != "walk":
+                raise c.fail("--swing-phases", "only with --gait walk", args.swing_phases)
+            gait = c.tasks().gait
+            args.swing_phases = swing
+            args.phases = [stride_phase(foot, p, gait.single_support, gait.double_support)
+                           for foot in ("left", "right") for p in swing]
         c.integer("seeds", 1, MAX_SEEDS)
         c.number("push_duration", "seconds, a number > 0", lambda x: x > 0.0)
         high = c.number("high", "m/s, a number > 0", lambda x: x > 0.0)

@@ -13,6 +13,7 @@ ends).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -82,6 +83,29 @@ class WalkingPattern:
         return self.phases[-1]
 
 
+def stride_phase(support: str, swing_fraction: float, single_support: float, double_support: float) -> float:
+    """The stride phase (the trials' `phase`: 0 = the start of the left single support, a stride being two
+    steps, 2 (T_ss + T_ds)) at `swing_fraction` of the single support on the `support` foot: the left one
+    starts at 0, the right one a step later, at (T_ss + T_ds) / stride."""
+    if support not in ("left", "right"):
+        raise ValueError(f"support foot must be 'left' or 'right', got {support!r}")
+    if not 0.0 <= swing_fraction < 1.0:
+        raise ValueError(f"swing fraction must be in [0, 1), got {swing_fraction}")
+    step = single_support + double_support
+    return ((0.0 if support == "left" else step) + swing_fraction * single_support) / (2.0 * step)
+
+
+def support_of_stride_phase(phase: float, single_support: float, double_support: float
+                            ) -> tuple[str, float] | None:
+    """The inverse of `stride_phase`: (support foot, fraction of its single support), or None in a double
+    support."""
+    step = single_support + double_support
+    t = phase * 2.0 * step
+    support = "left" if t < step else "right"
+    into = t - (0.0 if support == "left" else step)
+    return (support, into / single_support) if into < single_support - 1e-12 else None
+
+
 def quintic_blend(tau: float) -> tuple[float, float, float]:
     """s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ and its first two derivatives in τ."""
     tau = min(max(tau, 0.0), 1.0)
@@ -114,32 +138,67 @@ def swing_trajectory(start: np.ndarray, end: np.ndarray, height: float, duration
 
 
 def plan_footsteps(left: np.ndarray, right: np.ndarray, n_steps: int, params: GaitParameters,
-                   first: str = "left", heading: np.ndarray | None = None) -> list[Footstep]:
+                   first: str = "left", heading: np.ndarray | None = None,
+                   centre_line: float | None = None) -> list[Footstep]:
     """`n_steps` steps forward from the feet's sole centres (world x, y), alternating from `first`, then a
     closing step that brings the trailing foot beside the leading one. Forward is the heading's x axis
     (`heading`: the 2x2 rotation from the heading frame to the world; default the world's axes). Each step
     lands `step_length` ahead of the other foot, `step_width` apart laterally, but travels at most a walking
     stride (2 · `step_length`) forward: from feet far apart fore-aft (a walk resumed after a long capture
     step) the first step is a shorter one, not a lunge past the front foot (0.58 m in one swing, measured:
-    its landing fell short and the walk drifted sideways until it fell)."""
+    its landing fell short and the walk drifted sideways until it fell).
+
+    `centre_line`: the walk's centre line, lateral in the heading frame (default the feet's middle now); the
+    footsteps move to it in equal shares, step k of n by k/n of the way (a walk resumed off its line)."""
     if heading is not None:
         steps = plan_footsteps(heading.T @ np.asarray(left, float)[:2], heading.T @ np.asarray(right, float)[:2],
-                               n_steps, params, first)
+                               n_steps, params, first, centre_line=centre_line)
         return [Footstep(step.side, heading @ step.position) for step in steps]
     positions = {"left": np.asarray(left, float)[:2].copy(), "right": np.asarray(right, float)[:2].copy()}
     mid_y = 0.5 * (positions["left"][1] + positions["right"][1])
-    lateral = {"left": mid_y + 0.5 * params.step_width, "right": mid_y - 0.5 * params.step_width}
+    shift = 0.0 if centre_line is None else centre_line - mid_y
+    half = {"left": 0.5 * params.step_width, "right": -0.5 * params.step_width}
     steps = []
     side = first
-    for _ in range(n_steps):
+    for k in range(1, n_steps + 1):
         ahead = min(positions[other_foot(side)][0] + params.step_length,
                     positions[side][0] + 2.0 * params.step_length + 1e-9)   # (a walk's own strides: exact)
-        target = np.array([ahead, lateral[side]])
+        target = np.array([ahead, mid_y + shift * k / n_steps + half[side]])
         steps.append(Footstep(side, target))
         positions[side] = target
         side = other_foot(side)
-    steps.append(Footstep(side, np.array([positions[other_foot(side)][0], lateral[side]])))
+    steps.append(Footstep(side, np.array([positions[other_foot(side)][0], mid_y + shift + half[side]])))
     return steps
+
+
+def steps_to_goal(left: np.ndarray, right: np.ndarray, goal: np.ndarray, params: GaitParameters, first: str,
+                  heading: np.ndarray | None = None) -> tuple[int, float, float]:
+    """How to walk from the feet's sole centres `left`, `right` (world x, y), `first` foot first, to `goal`
+    (where the COG is to come to rest between the feet): (n steps, their length, the centre line's lateral
+    position), in the heading frame (`heading`: the 2x2 rotation from it to the world).
+
+    n is the fewest steps of at most the gait's length whose `plan_footsteps` walk ends at or past the goal
+    along the heading, and the length the one (found by bisection: the walk's end grows with it) that ends
+    there. Within half a step length of the goal, or past it: n = 0."""
+    rotation = np.eye(2) if heading is None else heading
+    feet = {f: rotation.T @ np.asarray(p, float)[:2] for f, p in (("left", left), ("right", right))}
+    target = rotation.T @ np.asarray(goal, float)[:2]
+
+    def end(n: int, length: float) -> float:
+        steps = plan_footsteps(feet["left"], feet["right"], n, dataclasses.replace(params, step_length=length), first)
+        return 0.5 * float(steps[-1].position[0] + steps[-2].position[0])
+
+    middle = 0.5 * float(feet["left"][0] + feet["right"][0])
+    if target[0] - middle < 0.5 * params.step_length:
+        return 0, params.step_length, float(target[1])
+    n = 1
+    while end(n, params.step_length) < target[0] - 1e-9:
+        n += 1
+    low, high = 0.0, params.step_length
+    for _ in range(40):
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if end(n, mid) < target[0] else (low, mid)
+    return n, high, float(target[1])
 
 
 def walking_pattern(left: np.ndarray, right: np.ndarray, footsteps: list[Footstep], params: GaitParameters,

@@ -18,6 +18,7 @@ The stage's output, `LocomotionOutput`, holds the COG, stance and swing referenc
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from dataclasses import dataclass
@@ -27,14 +28,21 @@ import numpy as np
 from wbc_push.capturability import convex_hull, polygon_halfplanes
 from wbc_push.cmp import PushState
 from wbc_push.estimation import EstimatedState
-from wbc_push.gait import GaitParameters, GaitPlayer, plan_footsteps, swing_trajectory, walking_pattern
+from wbc_push.gait import (
+    GaitParameters,
+    GaitPlayer,
+    plan_footsteps,
+    steps_to_goal,
+    swing_trajectory,
+    walking_pattern,
+)
 from wbc_push.physics import GRAVITY
 from wbc_push.references import ComReference, SwingReference
 from wbc_push.regulator import LocomotionFlags
 from wbc_push.robot import RobotSpec, sole_centre
 from wbc_push.stepping import CaptureStep, StepController, StepLimits
 from wbc_push.taskfile import GaitConfig, SteppingConfig
-from wbc_push.types import lateral_sign
+from wbc_push.types import lateral_sign, other_foot
 
 FAR_FOOT_REASON = "far foot of a long or wide stance"
 
@@ -145,12 +153,15 @@ class Locomotion:
         self._extension_recorded = False
         self._walk_steps_total = 0
         self._steps_before_walk = 0
+        self._walk_goal: np.ndarray | None = None   # where the asked-for walk brings the COG to rest (world x, y)
+        self._resuming = False                      # the walk to start is the rest of an interrupted one
 
     def walk(self, n_steps: int) -> None:
         """Walk `n_steps` steps forward (along the heading) with the task file's gait, then stop."""
         if n_steps < 1:
             raise ValueError(f"need at least one step, got {n_steps}")
         self.walk_request = n_steps
+        self._resuming = False
 
     @property
     def walking(self) -> bool:
@@ -210,18 +221,30 @@ class Locomotion:
         trailing = min(centres, key=lambda f: float(forward @ centres[f]))  # the foot behind steps first
         if abs(float(forward @ (centres["left"] - centres["right"]))) < g.side_by_side_tolerance:
             trailing = "left"
-        steps = plan_footsteps(centres["left"], centres["right"], self.walk_request, params, first=trailing,
-                               heading=self._heading[:2, :2])
+        n_steps, centre_line = self.walk_request, None
+        if self._resuming and self._walk_goal is not None:
+            # the rest of an interrupted walk goes to its goal from wherever the feet are now
+            n_steps, length, centre_line = steps_to_goal(centres["left"], centres["right"], self._walk_goal,
+                                                         params, trailing, self._heading[:2, :2])
+            params = dataclasses.replace(params, step_length=length)
+            if n_steps == 0:
+                self.walk_request, self._resuming = None, False
+                self.mode = Mode.SETTLE
+                return
+        steps = plan_footsteps(centres["left"], centres["right"], n_steps, params, first=trailing,
+                               heading=self._heading[:2, :2], centre_line=centre_line)
+        if not self._resuming:
+            self._walk_goal = 0.5 * (steps[-1].position + steps[-2].position)
         pattern = walking_pattern(centres["left"], centres["right"], steps, params, self.period,
                                   g.initial_double_support, g.final_double_support, g.initial_hold,
                                   start_com=est.com[:2], final_hold=g.final_hold)
         self.gait = GaitPlayer(pattern, est.t, self._steps.sole_offsets, g.swing_height)
         self._landed = None
         self._extension_since, self._extension_recorded = None, False
-        self._walk_steps_total = self.walk_request
+        self._walk_steps_total = n_steps
         self._steps_before_walk = self.steps_taken
         self._walking_trigger.since = None
-        self.walk_request = None
+        self.walk_request, self._resuming = None, False
         self.mode = Mode.WALK
 
     def _follow_gait(self, est: EstimatedState) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -359,20 +382,33 @@ class Locomotion:
         self._begin_capture_step(step, Mode.CAPTURE_STEP)
 
     def _standing_capture_step(self, est: EstimatedState, soles: dict[str, np.ndarray]) -> None:
-        """Standing: a capture step once both feet are felt on the ground and ξ has stayed outside the support
-        for the trigger time (one odd sample of the estimate does not start a step), at least `cooldown_s`
-        after the last landing (the landed foot takes the load first); within `recent_landing_s` of it, the
-        last step's stance foot swings. Else the far foot of a long or wide stance steps in."""
+        """Standing: a capture step once ξ has stayed outside the support for the trigger time (one odd sample
+        of the estimate does not start a step), at least `cooldown_s` after the last landing (the landed foot
+        takes the load first). The swing foot: with both feet felt on the ground, the last step's stance foot
+        within `recent_landing_s` of its landing (the steps of a large push alternate), else `choose_swing`'s;
+        with one foot felt (a push has rolled the robot onto it, or the last step's rear foot is unloaded), the
+        other foot, unless its step would cross the legs (a side push over the loaded foot's outer edge: no
+        step; the ankle and the regulator take it). Else the far foot of a long or wide stance steps in."""
         sc, st = self._steps, self.config
         xi = sc.capture_point(est.com, est.com_velocity)
-        outside = len(est.stance) == 2 and est.settled and sc.needs_step(xi, self._support_halfplanes(est))
+        outside = est.settled and sc.needs_step(xi, self._support_halfplanes(est))
         if self._standing_trigger.update(est.t, outside):
             last = self.capture_steps[-1] if self.capture_steps else None
             since_landing = est.t - (last.start_time + last.duration) if last is not None else math.inf
             if since_landing >= st.cooldown:
-                recent = since_landing < st.recent_landing
-                self._begin_capture_step(sc.plan(est.t, est.com, est.com_velocity, soles,
-                                                 swing=last.stance if recent else None), Mode.CAPTURE_STEP)
+                centres = sc.sole_centres(soles)
+                if len(est.stance) == 1:
+                    # one foot carries the robot: only the other, free, foot can step (if it need not cross)
+                    free = other_foot(est.stance[0])
+                    swing = None if sc.crosses(xi, centres, free, sc.step_time) else free
+                elif not est.stance:
+                    swing = None            # no foot felt on the floor: nothing to step from
+                else:
+                    recent = since_landing < st.recent_landing
+                    swing = last.stance if recent else sc.choose_swing(xi, centres, sc.step_time)
+                if swing is not None:
+                    self._begin_capture_step(sc.plan(est.t, est.com, est.com_velocity, soles, swing=swing),
+                                             Mode.CAPTURE_STEP)
             return
         far_foot = self._far_foot_swing(est, soles)
         if far_foot is not None:
@@ -427,7 +463,7 @@ class Locomotion:
         elif self._rest_since is None:
             self._rest_since = est.t
         elif est.t - self._rest_since >= st.rest_time:
-            self.walk(self._resume_steps)
+            self.walk_request, self._resuming = self._resume_steps, True
             self._resume_steps = 0
 
     def _recentre(self, est: EstimatedState, soles: dict[str, np.ndarray]) -> None:

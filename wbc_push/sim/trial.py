@@ -21,11 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
-from wbc_push.capturability import bound_delta_v, convex_hull, distance_to_edge, lipm_omega
+from wbc_push.capturability import convex_hull, lipm_omega
+from wbc_push.capture_plan import capturable_delta_v, plan_capture
 from wbc_push.controller import TickInfo
+from wbc_push.gait import support_of_stride_phase
 from wbc_push.locomotion import Mode
 from wbc_push.output import atomic_file
-from wbc_push.robot import RobotSpec, load_robot
+from wbc_push.robot import RobotSpec, load_robot, sole_centre
 from wbc_push.sim.metrics import (
     angular_momentum_decay,
     detection,
@@ -36,8 +38,9 @@ from wbc_push.sim.metrics import (
 )
 from wbc_push.sim.pose import StartPose
 from wbc_push.sim.simulation import Simulation
+from wbc_push.stepping import StepLimits
 from wbc_push.taskfile import TaskConfig, load_tasks
-from wbc_push.types import JointCommand, PushSpec
+from wbc_push.types import JointCommand, PushSpec, other_foot
 from wbc_push.variants import can_switch, make_controller, switch_variant
 
 GAITS = ("stand", "walk")
@@ -185,16 +188,38 @@ def support_polygon(sim: Simulation) -> np.ndarray:
     return convex_hull(np.array(points))
 
 
-def push_bounds(sim: Simulation, direction_deg: float, robot: RobotSpec, n_steps: int) -> dict[str, float]:
-    """LIPM capturability bounds for the current COG and support polygon (the feet on the floor) along the
-    push direction (relative to the robot's start heading, `sim.start`): ΔV_0 = ω r, ΔV_1 and ΔV_N with the
-    robot file's maximum step length and step time."""
+def push_bounds(sim: Simulation, direction_deg: float, robot: RobotSpec, tasks: TaskConfig,
+                swing: tuple[str, float] | None = None) -> dict[str, float]:
+    """LIPM capturability bounds for the current COG and feet (simulator truth) along the push direction
+    (relative to the robot's start heading, `sim.start`): ΔV_0, ΔV_1 and ΔV_N the largest pushes the legs'
+    0-, 1- and N-step plans (`capture_plan`, with the robot file's step length, the task file's step time and
+    lateral band: no crossing step) still catch from the COG's state, its walking velocity included (standing
+    still, ΔV_0 = ω r, r the distance to the support's edge), N = `[trial] bound_steps`. `swing`: the foot in
+    the air and the swing time it has left (walking, single support; it may land as soon as `[stepping]
+    min_swing_time_s`); None: both feet down."""
     angle = np.deg2rad(sim.start.world_direction_deg(direction_deg))
-    r = max(distance_to_edge(sim.true_com()[:2], angle, support_polygon(sim)), 0.0)
+    com, velocity = sim.true_com()[:2], sim.true_com_velocity()[:2]
     omega = lipm_omega(robot.nominal_cog_height)
-    l_max, dt = robot.max_step_length, robot.min_step_time
-    return {"bound_dv0_mps": bound_delta_v(r, omega), "bound_dv1_mps": bound_delta_v(r, omega, l_max, dt, 1),
-            "bound_dvN_mps": bound_delta_v(r, omega, l_max, dt, n_steps), "bound_steps": n_steps}
+    st = tasks.stepping
+    heading = sim.start.rotation()[:2, :2]
+    limits = StepLimits(robot.max_step_length, st.min_width, st.max_width, st.long_step_min_width,
+                        st.wide_until, st.long_step_from)
+    polygon = robot.feet[0].sole_polygon - sole_centre(robot.feet[0])
+    centres = {f.name: c[:2] for f, c in zip(robot.feet, sim.foot_positions(), strict=True)}
+    foot, left = swing if swing is not None else (None, None)
+    earliest = None if left is None else min(st.min_swing_time, left)     # a swing may land early
+
+    def sole(centre: np.ndarray) -> np.ndarray:
+        return centre + polygon @ heading.T
+
+    def bound(n: int) -> float:
+        return capturable_delta_v(com, velocity, np.array([math.cos(angle), math.sin(angle)]), omega,
+                                  lambda xi: plan_capture(xi, centres, sole, omega, limits, st.step_time, n,
+                                                          foot, left, heading, earliest))
+
+    n_steps = tasks.trial.bound_steps
+    return {"bound_dv0_mps": bound(0), "bound_dv1_mps": bound(1),
+            "bound_dvN_mps": bound(n_steps), "bound_steps": n_steps}
 
 
 def check_trial_spec(spec: TrialSpec, robot: RobotSpec) -> None:
@@ -223,6 +248,14 @@ def check_trial_spec(spec: TrialSpec, robot: RobotSpec) -> None:
         finite("push.duration", push.duration, push.duration > 0, "seconds, a number > 0")
 
 
+def walk_goal(start_com: np.ndarray, steps: int, step_length: float, yaw_deg: float) -> np.ndarray:
+    """Where a walk of `steps` steps from feet side by side, the COG at `start_com` (world x, y) between them,
+    brings the COG to rest: `steps` step lengths ahead along the start heading (`gait.plan_footsteps`: each
+    step lands a step length ahead of the other foot, and a closing step brings the feet side by side)."""
+    heading = math.radians(yaw_deg)
+    return np.asarray(start_com, float)[:2] + steps * step_length * np.array([math.cos(heading), math.sin(heading)])
+
+
 def _push_start(spec: TrialSpec, tasks: TaskConfig, control_period: float) -> float:
     g = tasks.gait
     start = tasks.trial.settle
@@ -239,12 +272,13 @@ class TrialRun:
     """One trial, stepped in the open: `run_trial` runs it to the end; an envelope runs it to just before the
     push (`run_until_push`), then finishes copies of it with different push sizes (`finish_forked`).
 
-    Recovered (DESIGN, "Trials and benchmarks"), judged when the recovery window after the push ends: not
-    fallen, and back at rest (standing), or walking its pattern again or at rest after at most
-    `MAX_RECOVERY_STEPS` capture steps (walking). A trial that runs past the window must also stay up to
-    its end; one given a `duration` that ends sooner is judged at its end. A walking trial that has taken
-    more capture steps than that since the push is decided then: not recovered. With `stop_when_decided`
-    the trial ends at the verdict. Without a push: not fallen, at rest at the end.
+    Recovered (DESIGN, "Trials and benchmarks"): not fallen, and, standing, back at rest when the recovery
+    window after the push ends; walking, at the walk's goal once the walk is over (the robot stands, no walk
+    to resume), after the window: its COG within one step length of where the unpushed walk ends
+    (`walk_goal`), with at most `MAX_RECOVERY_STEPS` capture steps since the push. A trial that runs past its
+    verdict must also stay up to its end; one given a `duration` that ends sooner is judged at its end. A
+    walking trial that has taken more capture steps than that since the push is decided then: not recovered.
+    With `stop_when_decided` the trial ends at the verdict. Without a push: not fallen, at rest at the end.
     """
 
     MAX_RECOVERY_STEPS = 3
@@ -284,9 +318,10 @@ class TrialRun:
             walk_time = (g.initial_hold + g.initial_double_support + (spec.steps + 1) * g.single_support
                          + spec.steps * g.double_support + g.final_double_support)
             st = tasks.stepping
-            # a push interrupts the walk: one capture step, a rest, then the rest of the walk as a new pattern
-            interruption = (st.step_time + st.rest_time + g.initial_hold + g.initial_double_support
-                            + g.final_double_support + tasks.trial.walk_rest) if spec.push is not None else 0.0
+            # a push interrupts the walk: capture steps, a rest, then the rest of the walk as a new pattern
+            interruption = (self.MAX_RECOVERY_STEPS * (st.step_time + st.cooldown) + st.rest_time + g.initial_hold
+                            + g.initial_double_support + g.final_double_support + tasks.trial.walk_rest
+                            ) if spec.push is not None else 0.0
             duration = max(duration, tasks.trial.settle + walk_time + tasks.trial.walk_rest + interruption)
         self.duration = duration
         self.log = TrialLog(self.start)
@@ -297,6 +332,7 @@ class TrialRun:
         self.verdict: bool | None = None     # recovered, judged at the window's end
         self.ticks = 0
         self.walk_requested = False
+        self.goal: np.ndarray | None = None     # walking: where the unpushed walk's COG comes to rest (world x, y)
         self.tracking: list[float] = []
         self._capture_steps_before_push: int | None = None
 
@@ -316,22 +352,49 @@ class TrialRun:
     def _capture_steps_since_push(self) -> int:
         return len(self._capture_steps()) - (self._capture_steps_before_push or 0)
 
+    def _swing_at_push(self) -> tuple[str, float] | None:
+        """Walking, the push in a single support: the swing foot and the swing time it has left (the pattern's
+        timing); else None."""
+        if not self.walking:
+            return None
+        g = self.tasks.gait
+        where = support_of_stride_phase(self.spec.phase, g.single_support, g.double_support)
+        if where is None:
+            return None
+        support, fraction = where
+        return other_foot(support), (1.0 - fraction) * g.single_support
+
+    def goal_error(self) -> float | None:
+        """Walking: the COG's horizontal distance from the walk's goal (simulator truth), None before the walk."""
+        if self.goal is None:
+            return None
+        com = self.sim.true_com()[:2]
+        return math.hypot(com[0] - self.goal[0], com[1] - self.goal[1])
+
+    def _walk_over(self) -> bool:
+        """The controller stands with no walk to come (none playing, asked for, or to resume)."""
+        locomotion = self.controller.locomotion
+        return not locomotion.walking and locomotion.mode in (Mode.STAND, Mode.SETTLE)
+
     def _judge(self) -> bool:
-        """The recovery verdict at the window's end (see the class docstring)."""
+        """The recovery verdict (see the class docstring): standing at the window's end, walking once the walk
+        is over (or at the trial's end)."""
         speed = self.sim.true_com_velocity()[:2]
         at_rest = math.hypot(speed[0], speed[1]) < self.tasks.trial.rest_velocity
         if not self.walking:
             return at_rest
-        walking_again = self.controller.locomotion.walking
-        return self._capture_steps_since_push() <= self.MAX_RECOVERY_STEPS and (walking_again or at_rest)
+        error = self.goal_error()
+        return (self._capture_steps_since_push() <= self.MAX_RECOVERY_STEPS and error is not None
+                and error <= self.tasks.gait.step_length)
 
     def tick(self) -> None:
         sim, controller, spec, tasks = self.sim, self.controller, self.spec, self.tasks
         if self.walking and not self.walk_requested and sim.time >= tasks.trial.settle - 1e-9:
             controller.walk(spec.steps)
             self.walk_requested = True
+            self.goal = walk_goal(sim.true_com()[:2], spec.steps, tasks.gait.step_length, self.start.yaw_deg)
         if spec.push is not None and self.bound is None and sim.time >= self.push_start - 1e-9:
-            self.bound = push_bounds(sim, spec.push.direction_deg, self.robot, tasks.trial.bound_steps)
+            self.bound = push_bounds(sim, spec.push.direction_deg, self.robot, tasks, self._swing_at_push())
             self._capture_steps_before_push = len(self._capture_steps())
         state = sim.read_state()
         command = controller.step(state)
@@ -360,7 +423,7 @@ class TrialRun:
             elif (self.walking and self._capture_steps_before_push is not None
                   and self._capture_steps_since_push() > self.MAX_RECOVERY_STEPS):
                 self.verdict = False     # already decided: the window's verdict can only say the same
-            elif sim.time >= self.window_end - 1e-9:
+            elif sim.time >= self.window_end - 1e-9 and (not self.walking or self._walk_over()):
                 self.verdict = self._judge()
 
     def run_until(self, t: float) -> None:
@@ -448,6 +511,7 @@ class TrialRun:
             metrics["regulated_ticks"] = controller.regulator.regulated_ticks   # 0: the regulator never acted
         if self.walking:
             metrics.update(travel(self.pelvis0, sim.pelvis_position(), self.start.yaw_deg))
+            metrics["goal_error_m"] = self.goal_error()
             tracking = self.tracking
             metrics["com_tracking_rms_m"] = float(np.sqrt(np.mean(np.square(tracking)))) if tracking else None
         if self.walking or spec.push is not None:
