@@ -184,9 +184,39 @@ def markdown_table(rows: Sequence[Row]) -> str:
     return "\n".join(lines)
 
 
+def push_side(direction_deg: float, support: str) -> str:
+    """A walking push's direction named from the support foot, as IHMC's push tests do: inward is toward the
+    stance foot's side, outward toward the swing foot's; forward and backward along the heading; a diagonal
+    joins the two ("forward-inward")."""
+    angle = math.radians(direction_deg)
+    along, across = math.cos(angle), math.sin(angle)
+    sagittal = "forward" if along > 1e-9 else "backward" if along < -1e-9 else ""
+    toward_left = across > 1e-9
+    lateral = "" if abs(across) <= 1e-9 else "inward" if toward_left == (support == "left") else "outward"
+    return "-".join(name for name in (sagittal, lateral) if name)
+
+
+def swing_phase_table(rows: Sequence[Row], single_support: float, double_support: float) -> str:
+    """Walking rows by support foot and fraction of its single support (`gait.support_of_stride_phase`), each
+    direction named from the support foot (`push_side`)."""
+    from wbc_push.gait import support_of_stride_phase
+
+    lines = ["| variant | support | swing phase | dir ° | push | dv_max |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        if r["gait"] != "walk":
+            continue
+        where = support_of_stride_phase(float(r["phase"]), single_support, double_support)
+        if where is None:
+            continue
+        foot, fraction = where
+        lines.append(f"| {r['variant']} | {foot} | {fraction:.2f} | {float(r['direction_deg']):g} | "
+                     f"{push_side(float(r['direction_deg']), foot)} | {float(r['dv_max_mps']):.3f} |")
+    return "\n".join(lines)
+
+
 def write_summary(out_dir: str | Path, rows: Sequence[Row], figures: Sequence[Path], command: str,
-                  notes: Sequence[str] = ()) -> Path:
-    """`out_dir/summary.md`: the command, the figures and the table."""
+                  notes: Sequence[str] = (), sections: Sequence[tuple[str, str]] = ()) -> Path:
+    """`out_dir/summary.md`: the command, the figures, the table and any further (title, markdown) sections."""
     out_dir = Path(out_dir)
     lines = ["# Push envelope", "", f"`{command}`", ""]
     lines += [f"- {n}" for n in notes]
@@ -198,6 +228,8 @@ def write_summary(out_dir: str | Path, rows: Sequence[Row], figures: Sequence[Pa
     for fig in figures:
         lines += [f"### {fig.name}", "", f"![{fig.stem}]({fig.name})", ""]
     lines += ["## Table", "", markdown_table(rows), ""]
+    for title, text in sections:
+        lines += [f"## {title}", "", text, ""]
     path = out_dir / "summary.md"
     atomic_write_text(path, "\n".join(lines))
     return path
