@@ -22,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-DATA_KINDS = ("robots", "tasks")
+DATA_KINDS = ("robots", "tasks", "reality")
+KIND_NAMES = {"robots": "robot", "tasks": "task", "reality": "reality profile"}   # one file of each kind
 
 
 class ConfigError(ValueError):
@@ -56,7 +57,7 @@ def is_file(path: Path) -> bool:
 
 
 def data_dir(kind: str) -> Path:
-    """The package's folder of shipped `kind` files ("robots" or "tasks").
+    """The package's folder of shipped `kind` files ("robots", "tasks" or "reality": reality profiles).
 
     A wheel installs the package on the file system, so the resource folder is a real directory."""
     if kind not in DATA_KINDS:
@@ -79,7 +80,7 @@ def resolve_data_file(kind: str, name_or_path: str, relative_to: Path | None = N
         if relative_to is not None and not candidate.is_absolute():
             candidate = relative_to / candidate
         if not is_file(candidate):
-            raise ConfigError(candidate, "<file>", f"an existing {kind[:-1]} file")
+            raise ConfigError(candidate, "<file>", f"an existing {KIND_NAMES.get(kind, kind)} file")
         return candidate
     path = data_dir(kind) / f"{name_or_path}.toml"
     if not is_file(path):

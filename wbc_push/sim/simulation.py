@@ -14,6 +14,10 @@ import numpy as np
 
 from wbc_push.robot import RobotSpec, sole_centre, standing_configuration
 from wbc_push.sim.pose import StartPose
+from wbc_push.sim.reality.draw import RealityParams, draw_reality
+from wbc_push.sim.reality.mismatch import massive_links
+from wbc_push.sim.reality.profile import RealityProfile
+from wbc_push.sim.reality.robot import RealRobot
 from wbc_push.sim.world import build_world
 from wbc_push.taskfile import SensorNoise, SimConfig, TrialConfig, load_tasks
 from wbc_push.types import JointCommand, PushSpec, RobotState
@@ -31,20 +35,23 @@ class Simulation:
     `yaw_deg` and `position` place the robot: after every `reset` its base is turned by `yaw_deg` about world
     z and moved to `position` (x, y) horizontally, the soles flat on the floor as at the origin. Its sensors
     then read what a robot standing there would: the IMU's orientation includes the yaw.
+
+    `reality` (a profile, `wbc_push.sim.reality`) makes it lie as a real robot does, with every parameter and
+    every sample's noise drawn from `trial_seed`: `self.reality` (a `RealRobot`) changes this trial's model,
+    stands between the sensors and `read_state`, and between `apply` and the drives. Without it (None) the
+    simulation is the model itself, as it always was.
     """
 
     def __init__(self, robot: RobotSpec, sim: SimConfig | None = None, control_rate_hz: float | None = None,
                  ankle_ft: bool | None = None, seed: int = 0, noise: bool = False, yaw_deg: float = 0.0,
-                 position: tuple[float, float] = (0.0, 0.0)) -> None:
+                 position: tuple[float, float] = (0.0, 0.0), reality: RealityProfile | None = None,
+                 trial_seed: int = 0) -> None:
         self.robot = robot
         sim = load_tasks("default").sim if sim is None else sim   # (default: the shipped task file's [sim])
-        x, y = position
-        self.start = StartPose(float(yaw_deg), float(x), float(y))
         self.noise = sim.noise if noise else SensorNoise()  # the task file's profile, when asked for
         self.rng = np.random.default_rng(seed)
         self.has_ft = robot.has_ankle_ft if ankle_ft is None else ankle_ft
         self.model, self.index = build_world(robot, sim, ankle_ft=self.has_ft)
-        self.data = mujoco.MjData(self.model)
         rate = control_rate_hz or robot.control_rate_hz
         if not (math.isfinite(rate) and rate > 0.0):
             raise ValueError(f"control rate must be a positive number of Hz, got {rate}")
@@ -52,6 +59,16 @@ class Simulation:
         self.control_period = 1.0 / rate
         self.substeps = math.ceil(self.control_period / sim.timestep - 1e-9)
         self.model.opt.timestep = self.control_period / self.substeps
+        self.reality: RealRobot | None = None
+        if reality is not None:
+            params = draw_reality(reality, trial_seed, robot.joint_names, massive_links(self.model),
+                                  sim.floor_friction)
+            self.reality = RealRobot(params, self.model, self.index.dof_adr, self.control_period,
+                                     float(self.model.opt.timestep))
+            yaw_deg = float(yaw_deg) + self.reality.initial_yaw_deg
+        x, y = position
+        self.start = StartPose(float(yaw_deg), float(x), float(y))
+        self.data = mujoco.MjData(self.model)
         self.pushes: list[PushSpec] = []
         self._push_body = {}
         self._foot_body_set = set(self.index.foot_bodies)
@@ -89,8 +106,15 @@ class Simulation:
         self._place_base()
         mujoco.mj_forward(self.model, self.data)
         n = self.robot.n_joints
-        self.apply(JointCommand(q[7:].copy(), np.zeros(n), np.zeros(n), self.robot.kp, self.robot.kd))
+        if self.reality is not None:
+            self.reality.reset()
+        self._write(JointCommand(q[7:].copy(), np.zeros(n), np.zeros(n), self.robot.kp, self.robot.kd))
         self.nominal_pelvis_height = float(q[2])
+
+    @property
+    def reality_params(self) -> RealityParams | None:
+        """The drawn parameters of this trial's reality (None without one)."""
+        return None if self.reality is None else self.reality.params
 
     def _place_base(self) -> None:
         """Turn the free joint's base pose about world z by the start yaw and move it by the start position
@@ -141,15 +165,29 @@ class Simulation:
             acc = acc + self.rng.normal(0.0, nz.accelerometer, 3)
             if wrenches is not None:
                 wrenches = wrenches + self.rng.normal(0.0, nz.force_torque, wrenches.shape)
-        return RobotState(
+        state = RobotState(
             t=self.time, q=q, dq=dq, tau=tau,
             imu_quat=s[adr["imu_quat"]: adr["imu_quat"] + 4].copy(),
             imu_gyro=gyro, imu_acc=acc, foot_wrenches=wrenches,
         )
+        if self.reality is not None:
+            state = self.reality.deliver(self.reality.measure(state))
+        return state
 
     def apply(self, command: JointCommand) -> None:
         """Hand the command to the drives: the world's actuators hold it (see `wbc_push.sim.world`) until
-        the next one, with ctrl = tau + kp q* + kd dq* and bias gains −kp, −kd."""
+        the next one, with ctrl = tau + kp q* + kd dq* and bias gains −kp, −kd. With a reality whose command
+        link has latency it is sent on it, and reaches the drives when it is due (`step`)."""
+        if self.reality is not None and self.reality.commands.active:
+            self.reality.commands.send(command, self._steps, self.reality.rng)
+            return
+        self._write(command)
+
+    def _write(self, command: JointCommand) -> None:
+        """Write a command into the drives now."""
+        if self.reality is not None and self.reality.drives_active:
+            self.reality.write(self.model, self.data, command)
+            return
         self.model.actuator_biasprm[:, 1] = -command.kp
         self.model.actuator_biasprm[:, 2] = -command.kd
         self.data.ctrl[:] = command.tau + command.kp * command.q + command.kd * command.dq
@@ -159,11 +197,15 @@ class Simulation:
         world's actuators, see `wbc_push.sim.world`), so between pushes MuJoCo takes the substeps alone."""
         m, d = self.model, self.data
         end = d.time + self.control_period
-        if not any(push.start < end and d.time < push.start + push.duration for push in self.pushes):
+        link = self.reality.commands if self.reality is not None and self.reality.commands.active else None
+        if link is None and not any(push.start < end and d.time < push.start + push.duration
+                                    for push in self.pushes):
             mujoco.mj_step(m, d, self.substeps)
             self._steps += self.substeps
             return
         for _ in range(self.substeps):
+            if link is not None and (command := link.due(self._steps)) is not None:
+                self._write(command)
             d.xfrc_applied[:] = 0.0
             for push in self.pushes:
                 if push.active(d.time):

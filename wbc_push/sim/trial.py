@@ -35,6 +35,7 @@ from wbc_push.sim.metrics import (
     zmp_peak_to_peak,
 )
 from wbc_push.sim.pose import StartPose
+from wbc_push.sim.reality.profile import load_profile
 from wbc_push.sim.simulation import Simulation
 from wbc_push.taskfile import TaskConfig, load_tasks
 from wbc_push.types import JointCommand, PushSpec
@@ -76,6 +77,8 @@ class TrialSpec:
     phase: float = 0.0                  # gait "walk": push at this fraction of a stride (0 = left single support)
     yaw_deg: float = 0.0                # the robot's heading at start (about world z, counter-clockwise)
     start_position: tuple[float, float] = (0.0, 0.0)   # where its base starts on the floor (world x, y)
+    reality: str | None = None          # a reality profile (name or path, `wbc_push.sim.reality`); None: none
+    trial_seed: int = 0                 # with `reality`: every drawn parameter and sample noise comes from it
 
     @property
     def start(self) -> StartPose:
@@ -210,6 +213,8 @@ def check_trial_spec(spec: TrialSpec, robot: RobotSpec) -> None:
         raise ValueError(f"TrialSpec.steps: an integer >= 1 (got {spec.steps!r})")
     if not (isinstance(spec.seed, int) and spec.seed >= 0):
         raise ValueError(f"TrialSpec.seed: an integer >= 0 (got {spec.seed!r})")
+    if not (isinstance(spec.trial_seed, int) and spec.trial_seed >= 0):
+        raise ValueError(f"TrialSpec.trial_seed: an integer >= 0 (got {spec.trial_seed!r})")
     finite("yaw_deg", spec.yaw_deg)
     for value in spec.start_position:
         finite("start_position", value)
@@ -262,9 +267,11 @@ class TrialRun:
         self.spec, self.robot, self.tasks = spec, robot, tasks
         self.keep_log, self.on_tick = keep_log, on_tick
         self.metrics, self.stop_when_decided = metrics, stop_when_decided
-        self.start = spec.start
+        profile = load_profile(spec.reality) if spec.reality is not None else None
         self.sim = sim = Simulation(robot, tasks.sim, spec.control_rate_hz, seed=spec.seed, noise=spec.noise,
-                                    yaw_deg=self.start.yaw_deg, position=(self.start.x, self.start.y))
+                                    yaw_deg=spec.start.yaw_deg, position=(spec.start.x, spec.start.y),
+                                    reality=profile, trial_seed=spec.trial_seed)
+        self.start = sim.start          # (a reality may turn the robot: its model.initial_yaw_deg)
         self.controller = make_controller(spec.variant, robot, tasks.controller, sim.control_period)
         self.walking = spec.gait == "walk"
         g = tasks.gait
