@@ -27,17 +27,17 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from wbc_push.config import ConfigError, resolve_data_file, shipped_names
+from wbc_push.config import KIND_NAMES, ConfigError, resolve_data_file, shipped_names
 from wbc_push.envelope import EXECUTORS
 from wbc_push.extras import MissingExtraError
 from wbc_push.output import json_text
 from wbc_push.robot import RobotSpec, load_robot
-from wbc_push.sim.trial import GAITS, PushRequest, TrialResult, TrialSpec, run_trial
+from wbc_push.sim.trial import GAITS, PushRequest, TrialResult, TrialRun, TrialSpec, run_trial
 from wbc_push.taskfile import TaskConfig, load_tasks, task_table
 from wbc_push.variants import VARIANTS, can_walk
 
 PROG = "wbc-push"
-COMMANDS = ("stand", "walk", "push", "demo", "reproduce", "envelope")
+COMMANDS = ("stand", "walk", "push", "demo", "reproduce", "envelope", "trials")
 # Ranges of the arguments that no robot or task file sets: what the commands can run, not tuning.
 ANGLE_LIMIT_DEG = 360.0          # --yaw, --direction: degrees in [-360, 360]
 START_LIMIT_M = 1.0e4            # --start-x, --start-y: within 10 km of the origin (the floor is a plane)
@@ -47,6 +47,9 @@ MAX_SEEDS = 1_000                # --seeds: seeds per envelope cell
 MAX_WORKERS = 1_024              # --workers
 MAX_DIRECTIONS = 360             # --directions: at most one per degree
 MAX_CONTROL_RATE_HZ = 10_000.0   # --rate: the robot file's sensors.control_rate_hz range
+MAX_TRIALS = 1_000_000           # --n: trials of one `wbc-push trials` run
+MAX_PUSH_DV = 10.0               # --dv (trials): m/s
+MAX_DV_FRACTION = 5.0            # --dv-fraction: of the nominal dv_max
 
 
 class UsageError(Exception):
@@ -169,15 +172,57 @@ def push_payload(result: TrialResult, push: PushRequest) -> dict:
 
 def cmd_push(args: argparse.Namespace) -> int:
     push = PushRequest(args.body, args.direction, args.dv, args.push_duration)
-    result = run_trial(TrialSpec(robot=args.robot, tasks=args.tasks, variant=args.variant, gait=args.gait,
-                                 push=push, seed=args.seed, control_rate_hz=args.rate, noise=args.noise,
-                                 ankle_ft=True if args.ankle_ft else None, phase=args.phase, steps=args.steps,
-                                 **_start(args)),
-                       keep_log=bool(args.log))
+    run = TrialRun(TrialSpec(robot=args.robot, tasks=args.tasks, variant=args.variant, gait=args.gait,
+                             push=push, seed=args.seed, control_rate_hz=args.rate, noise=args.noise,
+                             ankle_ft=True if args.ankle_ft else None, phase=args.phase, steps=args.steps,
+                             reality=args.profile, trial_seed=args.trial_seed, **_start(args)),
+                   keep_log=bool(args.log))
+    result = run.finish()
     if args.log:
         result.save_log(args.log)       # atomically: a kill leaves no log or a whole one
-    _print({**push_payload(result, push), **_start_payload(args)}, args.json,
-           f"push: {args.robot}, {args.dv} m/s toward {args.direction}°, variant {args.variant}")
+    payload = {**push_payload(result, push), **_start_payload(args)}
+    params = run.sim.reality_params
+    if params is not None:
+        # the trial's reality: what `wbc-push trials` writes in its row (the same numbers, bit for bit)
+        payload.update({"profile": args.profile, "trial_seed": args.trial_seed,
+                        "stale_inputs": run.controller.stats.stale_inputs})
+        if args.json:
+            payload["reality"] = params.columns()
+    _print(payload, args.json, f"push: {args.robot}, {args.dv} m/s toward {args.direction}°, variant {args.variant}"
+           + (f", reality {args.profile} trial seed {args.trial_seed}" if params is not None else ""))
+    return 0
+
+
+def cmd_trials(args: argparse.Namespace) -> int:
+    from wbc_push.analysis.trials_report import write_trials_report
+    from wbc_push.trials import CSV_NAME, TrialsPlan, nominal_envelope, read_trials_csv, run_trials
+
+    nominal = nominal_envelope(args.envelope, args.gait, args.variant) if args.envelope else ()
+    plan = TrialsPlan(robot=args.robot, tasks=args.tasks, profile=args.profile, variant=args.variant, gait=args.gait,
+                      n=args.n, first_seed=args.first_seed, directions=tuple(args.directions),
+                      phases=tuple(args.phases) if args.gait == "walk" else (0.0,),
+                      dv_fractions=tuple(args.dv_fraction or ()), dv_values=tuple(args.dv or ()),
+                      nominal_dv_max=nominal, body=args.body, push_duration=args.push_duration, steps=args.steps)
+    for phase in plan.phases:            # every drawn push has its nominal dv_max, before anything runs
+        for direction in plan.directions:
+            if plan.dv_fractions:
+                plan.dv_max(phase, direction)
+    # falls are the point of the trials: the controller's warnings would bury the progress lines
+    logging.getLogger("wbc_push").setLevel(logging.ERROR)
+    out = Path(args.out)
+    resumed = len(read_trials_csv(out / CSV_NAME)) if args.resume else 0
+    started = time.monotonic()
+    rows = run_trials(plan, out, resume=args.resume, workers=args.workers, executor=args.executor,
+                      scheduler=args.scheduler, progress=not args.json)
+    elapsed = time.monotonic() - started
+    report = write_trials_report(out, rows, plan, elapsed_s=elapsed, workers=args.workers, resumed=resumed,
+                                 envelope=args.envelope)
+    if args.json:
+        print(json_text({**report, "csv": str(out / CSV_NAME), "elapsed_s": round(elapsed, 1)}))
+    else:
+        print(f"{report['recovered']}/{report['trials']} recovered: {100 * report['success']:.1f} % "
+              f"(Wilson 95 %: {100 * report['wilson_low']:.1f}-{100 * report['wilson_high']:.1f} %); "
+              f"{elapsed:.0f} s; {out / CSV_NAME}, {report['report']}")
     return 0
 
 
@@ -340,6 +385,11 @@ def build_parser() -> argparse.ArgumentParser:
                            "support)")
     push.add_argument("--steps", default="6", metavar="N", help="walking: steps in the walk that is pushed")
     push.add_argument("--log", default=None, metavar="FILE.npz", help="write the per-tick trial log to this file")
+    push.add_argument("--profile", default=None,
+                      help="reality profile (a shipped name: default, sim2real; or a path): the simulated robot "
+                           "lies as it says, drawn from --trial-seed (default: none, the model itself)")
+    push.add_argument("--trial-seed", default="0", metavar="N",
+                      help="with --profile: the seed of every drawn parameter and sample (a row of wbc-push trials)")
     push.set_defaults(func=cmd_push)
 
     demo = sub.add_parser("demo", help="stand, take pushes from four sides, write a report")
@@ -391,6 +441,34 @@ def build_parser() -> argparse.ArgumentParser:
     _output(envelope, "print one JSON object with the rows on stdout")
     _start_pose(envelope)
     envelope.set_defaults(func=cmd_envelope)
+
+    trials = sub.add_parser("trials", help="randomised sim-to-real trials: reality and push drawn per trial seed")
+    _files(trials)
+    _gait(trials)
+    trials.add_argument("--profile", default="sim2real", help="reality profile: a shipped name or a path")
+    trials.add_argument("--variant", default="full", metavar="{" + ",".join(VARIANTS) + "}", help="controller variant")
+    trials.add_argument("--n", default="500", metavar="N", help="trials, seeds --first-seed .. --first-seed + N - 1")
+    trials.add_argument("--first-seed", default="0", metavar="N", help="the first trial seed (default 0)")
+    trials.add_argument("--directions", default="0,45,90,135,180,225,270,315", metavar="DEGS",
+                        help="comma-separated push directions each trial draws from (0 = forward, 90 = left)")
+    trials.add_argument("--phases", default="0,0.25,0.5,0.75", metavar="FS",
+                        help="walking: comma-separated stride phases each trial draws from, each in [0, 1)")
+    trials.add_argument("--dv-fraction", default=None, metavar="FS",
+                        help="comma-separated fractions of the nominal dv_max (--envelope) each trial draws from")
+    trials.add_argument("--dv", default=None, metavar="MPS", help="or comma-separated absolute ΔV values (m/s)")
+    trials.add_argument("--envelope", default=None, metavar="CSV",
+                        help="the nominal envelope (wbc-push envelope's envelope.csv) --dv-fraction refers to")
+    trials.add_argument("--body", default="pelvis", help="body the push is applied to")
+    trials.add_argument("--push-duration", default="0.1", metavar="S", help="seconds the force acts")
+    trials.add_argument("--steps", default="6", metavar="N", help="walking: steps in the walk that is pushed")
+    trials.add_argument("--workers", default="1", metavar="N", help="worker processes (default 1)")
+    trials.add_argument("--executor", default="process", metavar="{" + ",".join(EXECUTORS) + "}",
+                        help="process: local worker processes; dask: a Dask distributed cluster")
+    trials.add_argument("--scheduler", default=None, help="Dask scheduler address of an existing cluster")
+    trials.add_argument("--resume", action="store_true", help="keep the trials already in OUT/trials.csv")
+    trials.add_argument("--out", default="out/trials", help="output folder (default out/trials)")
+    _output(trials, "print the report's figures as one JSON object")
+    trials.set_defaults(func=cmd_trials)
     return parser
 
 
@@ -479,7 +557,7 @@ class _Checker:
         try:
             resolve_data_file(kind, text)
         except ConfigError:
-            raise self.fail(flag, f"one of {shipped_names(kind)} or the path of a {kind[:-1]} file (.toml)",
+            raise self.fail(flag, f"one of {shipped_names(kind)} or the path of a {KIND_NAMES[kind]} file (.toml)",
                             text) from None
 
     def robot(self) -> RobotSpec:
@@ -512,6 +590,44 @@ class _Checker:
                    f"most {MAX_CONTROL_RATE_HZ:g}")
         self.number("rate", allowed, lambda x: low < x <= MAX_CONTROL_RATE_HZ)
 
+    def profile(self) -> None:
+        """--profile: a shipped reality profile or the path of one, valid."""
+        from wbc_push.sim.reality import load_profile
+
+        text = self.args.profile
+        self._data_file("reality", "--profile", text)
+        try:
+            load_profile(text)
+        except ConfigError as exc:
+            raise self.fail("--profile", f"a valid reality profile: {exc}") from None
+
+    def numbers(self, name: str, allowed: str, ok: Callable[[float], bool]) -> list[float]:
+        """A comma-separated list of distinct finite numbers, each `ok`."""
+        text = getattr(self.args, name)
+        try:
+            values = [float(v) for v in str(text).split(",")]
+        except ValueError:
+            raise self.fail(self._option(name), allowed, text) from None
+        if not all(math.isfinite(v) and ok(v) for v in values) or len(set(values)) != len(values):
+            raise self.fail(self._option(name), allowed, text)
+        return values
+
+    def envelope_csv(self, gait: str, variant: str) -> None:
+        """--envelope: an envelope CSV with the `variant` `gait` cells of every drawn direction (and phase)."""
+        from wbc_push.trials import TrialsPlan, nominal_envelope
+
+        text = self.args.envelope
+        allowed = (f"an envelope CSV (wbc-push envelope's envelope.csv) with {variant} {gait} rows for every "
+                   "--directions" + (" and --phases" if gait == "walk" else ""))
+        try:
+            cells = nominal_envelope(text, gait, variant)
+            plan = TrialsPlan(gait=gait, nominal_dv_max=cells)
+            for phase in self.args.phases if gait == "walk" else [0.0]:
+                for direction in self.args.directions:
+                    plan.dv_max(phase, direction)
+        except (OSError, ValueError) as exc:
+            raise self.fail("--envelope", f"{allowed}: {_one_line(str(exc))}", text) from None
+
     def walking_variant(self, option: str, variant: str) -> None:
         if not can_walk(variant):
             walkers = ", ".join(v for v in VARIANTS if can_walk(v))
@@ -523,7 +639,8 @@ def validate_args(args: argparse.Namespace) -> argparse.Namespace:
     it names; raises `UsageError` for the first value that is not allowed."""
     c = _Checker(args)
     command = args.command
-    c.start_pose()
+    if command != "trials":     # (a trial's start heading is drawn from its reality profile)
+        c.start_pose()
     if command in ("stand", "walk", "push"):
         c.choice("variant", VARIANTS)
         if command == "stand":
@@ -538,6 +655,9 @@ def validate_args(args: argparse.Namespace) -> argparse.Namespace:
             c.number("phase", "a stride fraction in [0, 1)", lambda x: 0.0 <= x < 1.0)
             if args.log is not None:
                 c.file_to_write("log", "a file path (.npz) in an existing, writable folder")
+            if args.profile is not None:
+                c.profile()
+            c.integer("trial_seed", 0, MAX_SEED)
         if command in ("walk", "push"):
             c.integer("steps", 1, MAX_STEPS)
             c.integer("seed", 0, MAX_SEED)
@@ -576,6 +696,42 @@ def validate_args(args: argparse.Namespace) -> argparse.Namespace:
         c.number("push_duration", "seconds, a number > 0", lambda x: x > 0.0)
         high = c.number("high", "m/s, a number > 0", lambda x: x > 0.0)
         c.number("tolerance", f"m/s, a number > 0 and below --high ({high:g})", lambda x: 0.0 < x < high)
+        c.integer("steps", 1, MAX_STEPS)
+        c.integer("workers", 1, MAX_WORKERS)
+        c.choice("executor", EXECUTORS)
+        if args.scheduler is not None and (args.executor != "dask" or not args.scheduler.strip()):
+            raise c.fail("--scheduler", "a Dask scheduler address (tcp://HOST:PORT), with --executor dask",
+                         args.scheduler)
+        c.folder("out")
+        robot = c.robot()
+        c.tasks()
+        c.body(robot)
+    elif command == "trials":
+        c.choice("gait", GAITS)
+        c.choice("variant", VARIANTS)
+        if args.gait == "walk":
+            c.walking_variant("--variant", args.variant)
+        c.profile()
+        c.integer("n", 1, MAX_TRIALS)
+        c.integer("first_seed", 0, MAX_SEED - MAX_TRIALS)
+        args.directions = c.numbers("directions", f"comma-separated distinct degrees in [-{ANGLE_LIMIT_DEG:g}, "
+                                    f"{ANGLE_LIMIT_DEG:g}]", lambda x: abs(x) <= ANGLE_LIMIT_DEG)
+        args.phases = c.numbers("phases", "comma-separated distinct stride fractions, each in [0, 1)",
+                                lambda x: 0.0 <= x < 1.0)
+        if (args.dv_fraction is None) == (args.dv is None):
+            raise c.fail("--dv-fraction", "exactly one of --dv-fraction (with --envelope) and --dv",
+                         args.dv_fraction if args.dv is None else f"{args.dv_fraction} and --dv {args.dv}")
+        if args.dv_fraction is not None:
+            args.dv_fraction = c.numbers("dv_fraction", f"comma-separated distinct fractions in (0, "
+                                         f"{MAX_DV_FRACTION:g}]", lambda x: 0.0 < x <= MAX_DV_FRACTION)
+            if args.envelope is None:
+                raise c.fail("--envelope", "an envelope CSV (wbc-push envelope's envelope.csv) with --dv-fraction",
+                             "nothing")
+            c.envelope_csv(args.gait, args.variant)
+        else:
+            args.dv = c.numbers("dv", f"comma-separated distinct ΔV values in m/s, in [0, {MAX_PUSH_DV:g}]",
+                                lambda x: 0.0 <= x <= MAX_PUSH_DV)
+        c.number("push_duration", "seconds, a number > 0", lambda x: x > 0.0)
         c.integer("steps", 1, MAX_STEPS)
         c.integer("workers", 1, MAX_WORKERS)
         c.choice("executor", EXECUTORS)

@@ -11,29 +11,21 @@ no-regulator cells at the full controller's), on the bisection's own grid (`sear
 
 from __future__ import annotations
 
-import contextlib
-import csv
 import functools
-import io
-import logging
-import os
-import signal
 import sys
 import time
-from collections import deque
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
-from wbc_push.extras import missing_extra
-from wbc_push.output import atomic_file
+from wbc_push.runner import EXECUTORS, RowFile, duration_text, eta_seconds, job_executor, run_jobs
 
 if TYPE_CHECKING:
     from wbc_push.sim.trial import TrialRun
 
-EXECUTORS = ("process", "dask")
+cell_executor = job_executor          # (the executors, the CSV and the job loop are wbc_push.runner's)
+__all__ = ["EXECUTORS", "cell_executor"]
 
 
 @dataclass(frozen=True)
@@ -385,18 +377,8 @@ def _parse(row: Mapping[str, str]) -> dict:
 def read_envelope_csv(path: str | Path) -> list[dict]:
     """The complete rows of an envelope CSV. A row is complete when its line ends: a last line without its
     newline was cut short by a kill in the middle of a write and is dropped (so is any row that does not parse)."""
-    path = Path(path)
-    if not path.exists():
-        return []
-    with path.open(newline="") as f:
-        text = f.read()
-    if text and not text.endswith("\n"):
-        text = text[: text.rfind("\n") + 1]       # (rfind -1: a header cut short, nothing is left)
-    reader = csv.DictReader(io.StringIO(text, newline=""))
-    if reader.fieldnames is not None and tuple(reader.fieldnames) not in (CSV_FIELDS, _CSV_FIELDS_WITHOUT_YAW):
-        raise ValueError(f"{path}: unexpected header {reader.fieldnames}; expected {list(CSV_FIELDS)}")
     rows = []
-    for raw in reader:
+    for raw in RowFile(path, CSV_FIELDS, (_CSV_FIELDS_WITHOUT_YAW,)).read():
         try:
             rows.append(_parse(raw))
         except (TypeError, ValueError):
@@ -404,72 +386,16 @@ def read_envelope_csv(path: str | Path) -> list[dict]:
     return rows
 
 
-def _duration(seconds: float) -> str:
-    seconds = max(round(seconds), 0)
-    h, rest = divmod(seconds, 3600)
-    m, s = divmod(rest, 60)
-    return f"{h}h{m:02d}m{s:02d}s" if h else f"{m}m{s:02d}s"
-
-
 def _progress(done: int, total: int, row: Mapping, started: float, evaluated: int, remaining: int,
               parallel: int = 1) -> str:
     elapsed = time.monotonic() - started
-    # `parallel` cells run at once: when the first of them finishes, about that many cells' work is done
-    eta = elapsed / max(evaluated, parallel) * remaining if evaluated else 0.0
+    eta = eta_seconds(elapsed, evaluated, remaining, parallel)
     phase = f" phase {row['phase']:.2f}" if row["gait"] == "walk" else ""
     fraction = row["fraction_of_bound_N"]
     return (f"envelope: {done}/{total} cells  {row['variant']} {row['gait']}{phase} {row['direction_deg']:.1f}°: "
             f"dv_max {row['dv_max_mps']:.3f} m/s, fraction of bound N "
-            f"{'—' if fraction is None else f'{fraction:.2f}'}  elapsed {_duration(elapsed)}  ETA {_duration(eta)}")
-
-
-def _init_worker(log_level: int) -> None:
-    logging.getLogger("wbc_push").setLevel(log_level)
-    # Ctrl-C (SIGINT to the whole process group) is the command's to handle (`run_envelope`): a worker
-    # interrupted in a cell loses it, and one interrupted between cells left the pool's shutdown waiting.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-@contextlib.contextmanager
-def cell_executor(kind: str, workers: int, scheduler: str | None = None) -> Iterator[Executor]:
-    """A `concurrent.futures` executor for the cells: local processes ("process"), or a Dask distributed
-    cluster ("dask": the scheduler at `scheduler`, e.g. ``tcp://10.0.0.5:8786``, else a local cluster of
-    `workers` single-threaded worker processes). Dask is the optional `distributed` extra."""
-    level = logging.getLogger("wbc_push").getEffectiveLevel()
-    if kind == "process":
-        if scheduler is not None:
-            raise ValueError("--scheduler needs --executor dask")
-        pool = ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(level,))
-        try:
-            yield pool
-        except BaseException:
-            # abandoned (a second Ctrl-C, or a cell raised): stop the workers now rather than after their cells
-            for process in list((getattr(pool, "_processes", None) or {}).values()):   # CPython's worker table
-                process.terminate()
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-        pool.shutdown(wait=True)
-        return
-    if kind != "dask":
-        raise ValueError(f"unknown executor '{kind}'; expected one of {list(EXECUTORS)}")
-    try:
-        from distributed import Client, LocalCluster
-    except ModuleNotFoundError as exc:
-        raise missing_extra(exc, "--executor dask") from exc
-    logging.getLogger("distributed").setLevel(max(level, logging.WARNING))   # its start/stop chatter
-    with contextlib.ExitStack() as stack:
-        if scheduler is None:
-            cluster = stack.enter_context(LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                                       dashboard_address=None))
-            client = stack.enter_context(Client(cluster))
-        else:
-            client = stack.enter_context(Client(scheduler))
-        client.run(_init_worker, level)
-        executor = client.get_executor(pure=False)   # a cell is a simulation, never a cached result
-        try:
-            yield executor
-        finally:
-            executor.shutdown(wait=False)
+            f"{'—' if fraction is None else f'{fraction:.2f}'}  elapsed {duration_text(elapsed)}  "
+            f"ETA {duration_text(eta)}")
 
 
 def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], out_dir: str | Path,
@@ -497,12 +423,6 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
     kept = read_envelope_csv(path) if resume else []
     done = {row_key(r): r for r in kept}
     todo = [c for c in cells if c.key not in done]
-    # rewrite what is kept (atomically), so that a row cut short by an interruption does not corrupt the next append
-    with atomic_file(path, "w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(CSV_FIELDS)
-        for row in kept:
-            writer.writerow([_format(row[k]) for k in CSV_FIELDS])
     total = len(cells)
     n_done = sum(1 for k in done if k in wanted)
     if stream is not None and n_done:
@@ -511,26 +431,9 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
     evaluated = reused = 0
     known_trials: dict[tuple, KnownTrials] = {}
     parallel = max(1, min(workers, len(todo)))
-    with path.open("a", newline="") as f:
-        writer = csv.writer(f)
-
-        def record(row: dict) -> None:
-            nonlocal n_done, evaluated, reused
-            key = row_key(row)
-            known = row.pop(KNOWN_KEY, None)
-            if known is not None:
-                known_trials[key] = known
-            reused += row.pop(REUSED_KEY, 0)
-            writer.writerow([_format(row[k]) for k in CSV_FIELDS])
-            f.flush()                  # the row is on disk before the next cell is looked at: a kill loses
-            os.fsync(f.fileno())       # at most the row being written, which --resume then drops
-            done[key] = row
-            n_done += 1
-            evaluated += 1
-            if stream is not None:
-                print(_progress(n_done, total, row, started, evaluated, len(todo) - evaluated, parallel),
-                      file=stream, flush=True)
-
+    # rewrite what is kept (atomically), so that a row cut short by an interruption does not corrupt the next append
+    with RowFile(path, CSV_FIELDS) as rows_file:
+        rows_file.start([_format(row[k]) for k in CSV_FIELDS] for row in kept)
         waiting: dict[tuple, list[Cell]] = {}
         ready: list[Cell] = []
         for cell in todo:
@@ -540,44 +443,24 @@ def run_envelope(cells: Sequence[Cell], evaluate_cell: Callable[[Cell], dict], o
             else:
                 waiting.setdefault(source, []).append(cell)
 
-        def released(row: dict) -> list[Cell]:
+        def record(row: dict) -> list[Cell]:
+            """Write a finished cell's row; the cells that waited for it are released."""
+            nonlocal n_done, evaluated, reused
             key = row_key(row)
+            known = row.pop(KNOWN_KEY, None)
+            if known is not None:
+                known_trials[key] = known
+            reused += row.pop(REUSED_KEY, 0)
+            rows_file.append([_format(row[k]) for k in CSV_FIELDS])
+            done[key] = row
+            n_done += 1
+            evaluated += 1
+            if stream is not None:
+                print(_progress(n_done, total, row, started, evaluated, len(todo) - evaluated, parallel),
+                      file=stream, flush=True)
             return [_with_start(c, key, done, known_trials) for c in waiting.pop(key, [])]
 
-        # Local processes get one cell per free worker, those a finished row released first: a no-regulator
-        # cell then follows its full one while the worker still keeps that cell's runs stopped at the push.
-        # A Dask cluster (of any size) gets every cell that is ready, and balances them itself.
-        queue = deque(ready)
-        in_flight = parallel if executor == "process" else len(todo)
-        if parallel == 1 and executor == "process" and scheduler is None:
-            while queue:
-                row = evaluate_cell(queue.popleft())
-                record(row)
-                queue.extendleft(reversed(released(row)))
-        elif todo:
-            interrupted = False
-            with cell_executor(executor, parallel, scheduler) as pool:
-                running = set()
-                while running or (queue and not interrupted):
-                    while queue and not interrupted and len(running) < in_flight:
-                        running.add(pool.submit(evaluate_cell, queue.popleft()))
-                    try:
-                        finished, running = wait(running, return_when=FIRST_COMPLETED)
-                    except KeyboardInterrupt:
-                        if interrupted:
-                            raise
-                        interrupted = True      # the cells under way are finished and written, then it stops
-                        if stream is not None:
-                            print(f"envelope: interrupted; finishing the {len(running)} cell(s) under way "
-                                  f"(interrupt again to drop them); --resume goes on from there",
-                                  file=stream, flush=True)
-                        continue
-                    for future in finished:
-                        row = future.result()
-                        record(row)
-                        queue.extendleft(reversed(released(row)))
-            if interrupted:
-                raise KeyboardInterrupt
+        run_jobs(ready, evaluate_cell, record, parallel, executor, scheduler, stream, "envelope", "cell")
     if stream is not None and reused:
         print(f"envelope: {reused} trials not run: the same trial of the cell its search started from (its "
               "regulator never acted)", file=stream, flush=True)
