@@ -111,7 +111,7 @@ def test_the_wheel_ships_the_robot_and_task_files_and_no_extra_in_its_core(tmp_p
     with zipfile.ZipFile(wheel) as z:
         names = set(z.namelist())
         metadata = z.read(next(n for n in names if n.endswith(".dist-info/METADATA"))).decode()
-    for kind in ("robots", "tasks"):
+    for kind in ("robots", "tasks", "reality"):
         shipped = shipped_names(kind)
         assert shipped, kind
         assert {f"wbc_push/{kind}/{name}.toml" for name in shipped} <= names
