@@ -281,3 +281,19 @@ def test_friction_armature_masses_payload_floor_and_yaw_reach_the_model(g1, task
     assert np.all(sim.model.geom_friction[sim.model.geom_contype != 0, 0] == 0.5)
     assert sim.start.yaw_deg == 30.0
     assert math.degrees(yaw_of(sim.read_state().imu_quat)) == pytest.approx(30.0, abs=0.5)
+
+
+def test_switching_a_table_off_keeps_every_other_draw_and_makes_it_neutral(g1):
+    profile = load_profile("sim2real")
+    links = ("pelvis", "torso_link")
+    full = draw_reality(profile, 12, g1.joint_names, links, 1.0)
+    off = draw_reality(profile.without({"latency", "model"}), 12, g1.joint_names, links, 1.0)
+    for p in PARAMETERS:
+        if p.table in ("latency", "model"):
+            assert off.neutral(p.name), p.name
+        else:
+            assert np.array_equal(off.value(p.name), full.value(p.name)), p.name
+    assert not any(k.startswith(("latency.", "model.")) for k in off.columns())
+    assert off.value("model.floor_friction") == 1.0       # the task file's, not a draw
+    with pytest.raises(ValueError, match="unknown reality table 'imus'"):
+        profile.without({"imus"})

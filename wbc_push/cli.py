@@ -175,7 +175,8 @@ def cmd_push(args: argparse.Namespace) -> int:
     run = TrialRun(TrialSpec(robot=args.robot, tasks=args.tasks, variant=args.variant, gait=args.gait,
                              push=push, seed=args.seed, control_rate_hz=args.rate, noise=args.noise,
                              ankle_ft=True if args.ankle_ft else None, phase=args.phase, steps=args.steps,
-                             reality=args.profile, trial_seed=args.trial_seed, **_start(args)),
+                             reality=args.profile, trial_seed=args.trial_seed, reality_off=tuple(args.without),
+                             **_start(args)),
                    keep_log=bool(args.log))
     result = run.finish()
     if args.log:
@@ -202,7 +203,8 @@ def cmd_trials(args: argparse.Namespace) -> int:
                       n=args.n, first_seed=args.first_seed, directions=tuple(args.directions),
                       phases=tuple(args.phases) if args.gait == "walk" else (0.0,),
                       dv_fractions=tuple(args.dv_fraction or ()), dv_values=tuple(args.dv or ()),
-                      nominal_dv_max=nominal, body=args.body, push_duration=args.push_duration, steps=args.steps)
+                      nominal_dv_max=nominal, body=args.body, push_duration=args.push_duration, steps=args.steps,
+                      without=tuple(args.without))
     for phase in plan.phases:            # every drawn push has its nominal dv_max, before anything runs
         for direction in plan.directions:
             if plan.dv_fractions:
@@ -350,6 +352,12 @@ def _common(p: argparse.ArgumentParser) -> None:
     _start_pose(p)
 
 
+def _without(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--without", default="", metavar="TABLES",
+                   help="with --profile: switch off these comma-separated tables of it (imu, joint_torque, encoder, "
+                        "latency, actuator, model), every other value drawn as without this")
+
+
 def _gait(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gait", default="stand", metavar="{" + ",".join(GAITS) + "}", help="stand or walk")
 
@@ -390,6 +398,7 @@ def build_parser() -> argparse.ArgumentParser:
                            "lies as it says, drawn from --trial-seed (default: none, the model itself)")
     push.add_argument("--trial-seed", default="0", metavar="N",
                       help="with --profile: the seed of every drawn parameter and sample (a row of wbc-push trials)")
+    _without(push)
     push.set_defaults(func=cmd_push)
 
     demo = sub.add_parser("demo", help="stand, take pushes from four sides, write a report")
@@ -446,6 +455,7 @@ def build_parser() -> argparse.ArgumentParser:
     _files(trials)
     _gait(trials)
     trials.add_argument("--profile", default="sim2real", help="reality profile: a shipped name or a path")
+    _without(trials)
     trials.add_argument("--variant", default="full", metavar="{" + ",".join(VARIANTS) + "}", help="controller variant")
     trials.add_argument("--n", default="500", metavar="N", help="trials, seeds --first-seed .. --first-seed + N - 1")
     trials.add_argument("--first-seed", default="0", metavar="N", help="the first trial seed (default 0)")
@@ -601,6 +611,18 @@ class _Checker:
         except ConfigError as exc:
             raise self.fail("--profile", f"a valid reality profile: {exc}") from None
 
+    def without(self) -> None:
+        """--without: distinct tables of a reality profile, and only with --profile."""
+        from wbc_push.sim.reality.profile import TABLES
+
+        text = self.args.without
+        tables = [t.strip() for t in text.split(",")] if text else []
+        allowed = f"comma-separated distinct tables of a reality profile, from {', '.join(TABLES)}, with --profile"
+        if tables and (self.args.profile is None or not all(t in TABLES for t in tables)
+                       or len(set(tables)) != len(tables)):
+            raise self.fail("--without", allowed, text)
+        self.args.without = tables
+
     def numbers(self, name: str, allowed: str, ok: Callable[[float], bool]) -> list[float]:
         """A comma-separated list of distinct finite numbers, each `ok`."""
         text = getattr(self.args, name)
@@ -658,6 +680,7 @@ def validate_args(args: argparse.Namespace) -> argparse.Namespace:
             if args.profile is not None:
                 c.profile()
             c.integer("trial_seed", 0, MAX_SEED)
+            c.without()
         if command in ("walk", "push"):
             c.integer("steps", 1, MAX_STEPS)
             c.integer("seed", 0, MAX_SEED)
@@ -712,6 +735,7 @@ def validate_args(args: argparse.Namespace) -> argparse.Namespace:
         if args.gait == "walk":
             c.walking_variant("--variant", args.variant)
         c.profile()
+        c.without()
         c.integer("n", 1, MAX_TRIALS)
         c.integer("first_seed", 0, MAX_SEED - MAX_TRIALS)
         args.directions = c.numbers("directions", f"comma-separated distinct degrees in [-{ANGLE_LIMIT_DEG:g}, "

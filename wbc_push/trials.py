@@ -62,6 +62,7 @@ class TrialsPlan:
     body: str = "pelvis"
     push_duration: float = 0.1
     steps: int = 6
+    without: tuple[str, ...] = ()        # reality tables switched off (drawn, then neutral: the same other draws)
 
     @property
     def seeds(self) -> list[int]:
@@ -117,8 +118,8 @@ def reality_columns(plan: TrialsPlan) -> tuple[str, ...]:
 
     robot, tasks = _load(plan.robot, plan.tasks)
     model, _ = build_world(robot, tasks.sim, ankle_ft=robot.has_ankle_ft)
-    params = draw_reality(load_profile(plan.profile), 0, robot.joint_names, massive_links(model),
-                          tasks.sim.floor_friction)
+    params = draw_reality(load_profile(plan.profile).without(plan.without), 0, robot.joint_names,
+                          massive_links(model), tasks.sim.floor_friction)
     return tuple(params.columns())
 
 
@@ -155,7 +156,8 @@ class TrialEvaluator:
         p = self.plan
         return TrialSpec(robot=p.robot, tasks=p.tasks, variant=p.variant, gait=p.gait,
                          push=PushRequest(p.body, push.direction_deg, push.dv_mps, p.push_duration),
-                         phase=push.phase, steps=p.steps, reality=p.profile, trial_seed=push.trial_seed)
+                         phase=push.phase, steps=p.steps, reality=p.profile, trial_seed=push.trial_seed,
+                         reality_off=p.without)
 
     def __call__(self, trial_seed: int) -> dict:
         from wbc_push.sim.trial import TrialRun
@@ -185,6 +187,8 @@ def replay_command(row: Mapping[str, str], plan: TrialsPlan, log: str | None = N
             "--push-duration", repr(p.push_duration), "--profile", p.profile, "--trial-seed", str(row["trial_seed"])]
     if p.gait == "walk":
         argv += ["--phase", str(row["phase"]), "--steps", str(p.steps)]
+    if p.without:
+        argv += ["--without", ",".join(p.without)]
     if log is not None:
         argv += ["--log", log]
     return shlex.join(argv)

@@ -159,7 +159,9 @@ def write_trials_report(out_dir: str | Path, rows: Sequence[Row], plan: TrialsPl
             else f"ΔV one of {', '.join(f'{v:g}' for v in plan.dv_values)} m/s")
     lines = ["# Sim-to-real trials", "",
              f"- {n} trials (seeds {plan.first_seed}-{plan.first_seed + plan.n - 1}), robot {plan.robot}, task file "
-             f"{plan.tasks}, reality profile **{plan.profile}**, variant {plan.variant}, gait {plan.gait}",
+             f"{plan.tasks}, reality profile **{plan.profile}**"
+             + (f" without {', '.join(plan.without)}" if plan.without else "")
+             + f", variant {plan.variant}, gait {plan.gait}",
              f"- push on {plan.body} for {plan.push_duration:g} s, direction one of "
              f"{', '.join(f'{d:g}°' for d in plan.directions)}"
              + (f", phase one of {', '.join(f'{p:g}' for p in plan.phases)}" if plan.gait == "walk" else "")

@@ -79,6 +79,7 @@ class TrialSpec:
     start_position: tuple[float, float] = (0.0, 0.0)   # where its base starts on the floor (world x, y)
     reality: str | None = None          # a reality profile (name or path, `wbc_push.sim.reality`); None: none
     trial_seed: int = 0                 # with `reality`: every drawn parameter and sample noise comes from it
+    reality_off: tuple[str, ...] = ()   # with `reality`: its tables switched off (`RealityProfile.without`)
 
     @property
     def start(self) -> StartPose:
@@ -268,6 +269,8 @@ class TrialRun:
         self.keep_log, self.on_tick = keep_log, on_tick
         self.metrics, self.stop_when_decided = metrics, stop_when_decided
         profile = load_profile(spec.reality) if spec.reality is not None else None
+        if profile is not None and spec.reality_off:
+            profile = profile.without(spec.reality_off)
         self.sim = sim = Simulation(robot, tasks.sim, spec.control_rate_hz, seed=spec.seed, noise=spec.noise,
                                     yaw_deg=spec.start.yaw_deg, position=(spec.start.x, spec.start.y),
                                     reality=profile, trial_seed=spec.trial_seed)

@@ -94,5 +94,9 @@ def draw_reality(profile: RealityProfile, trial_seed: int, joint_names: Sequence
             continue
         low, high = bounds
         values[p.name] = np.asarray(low + (high - low) * rng.random(shape), dtype=float)
-    return RealityParams(int(trial_seed), profile.name, values, frozenset(profile.ranges), tuple(joint_names),
+        if p.table in profile.switched_off:       # drawn (the later draws stay the same), then neutral
+            neutral = floor_friction if p.name == "model.floor_friction" else p.neutral
+            values[p.name] = np.full(shape, float(neutral))
+    set_by_profile = frozenset(n for n in profile.ranges if n.split(".")[0] not in profile.switched_off)
+    return RealityParams(int(trial_seed), profile.name, values, set_by_profile, tuple(joint_names),
                          tuple(link_names), profile.payload_body)

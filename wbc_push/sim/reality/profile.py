@@ -12,6 +12,7 @@ error naming the file, the key and the keys allowed beside it (as robot and task
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -90,6 +91,16 @@ class RealityProfile:
     ranges: dict[str, tuple[float, float]]    # Parameter.name -> (low, high)
     payload_body: str = DEFAULT_PAYLOAD_BODY
     description: str = ""
+    switched_off: frozenset[str] = frozenset()   # tables drawn as usual, then set neutral (`without`)
+
+    def without(self, tables: frozenset[str] | set[str] | tuple[str, ...]) -> RealityProfile:
+        """This profile with the effects of `tables` switched off, every other value drawn as before: the
+        tables' parameters are still drawn (the draws after them stay the same), then set neutral. For
+        finding which effect a failure comes from: the same trial seed, one group of effects less."""
+        unknown = sorted(set(tables) - set(TABLES))
+        if unknown:
+            raise ValueError(f"unknown reality table '{unknown[0]}'; expected some of {list(TABLES)}")
+        return dataclasses.replace(self, switched_off=self.switched_off | frozenset(tables))
 
     def range_of(self, name: str) -> tuple[float, float] | None:
         return self.ranges.get(name)
