@@ -211,3 +211,18 @@ def test_a_row_of_a_recovered_trial_is_replayed_exactly_by_its_command(capsys):
     row = TrialEvaluator(plan)(3)
     assert row["recovered"]
     _assert_replayed(row, _replay(row, plan, capsys))
+
+
+def test_the_report_has_rates_intervals_sensitivity_and_replay_commands(tmp_path, stub_fields):
+    plan = TrialsPlan(n=30, directions=(0.0, 90.0), dv_values=(0.3, 0.42))
+    rows = run_trials(plan, tmp_path, evaluate=stub_trial, progress=False)
+    from wbc_push.analysis.trials_report import write_trials_report
+
+    report = write_trials_report(tmp_path, rows, plan, elapsed_s=1.0)
+    text = (tmp_path / "report.md").read_text()
+    assert (report["recovered"], report["trials"]) == (20, 30)      # seeds 0, 3, ... 27 fail
+    assert report["wilson_low"] == pytest.approx(wilson(20, 30)[0]) and "Wilson 95 %" in text
+    assert report["sensitivity"][0]["feature"] in ("imu.gyro_noise_rps", "push.dv_mps")
+    assert "wbc-push push --robot g1" in text and "--profile sim2real --trial-seed 0" in text
+    for name in ("success_vs_dv.png", "sensitivity.png", "sensitivity_binned.png"):
+        assert (tmp_path / name).stat().st_size > 1000, name

@@ -69,7 +69,8 @@ def success_vs_dv_figure(rows: Sequence[Row], gait: str, path: Path) -> Path:
             dv = np.array([key[0] for key in points])
             stats = [rate_line(g) for g in points.values()]
             rate = np.array([s[2] for s in stats])
-            err = np.array([[s[2] - s[3] for s in stats], [s[4] - s[2] for s in stats]])
+            # (the interval's ends round to a hair past the rate at 0 or n of n: error bars are never negative)
+            err = np.maximum(np.array([[s[2] - s[3] for s in stats], [s[4] - s[2] for s in stats]]), 0.0)
             ax.errorbar(dv, rate, yerr=err, marker="o", capsize=3, label=f"{direction:g}°")
         ax.set_xlabel("ΔV (m/s)")
         ax.set_ylabel("recovered (Wilson 95 %)")
@@ -116,12 +117,14 @@ def sensitivity_figures(entries: Sequence[dict], out_dir: Path) -> list[Path]:
             ax = fig.add_subplot(2, 2, i + 1)
             centres, rates, err = [], [], [[], []]
             for low, high, k, n in e["bins"]:
+                if n == 0:          # (a quartile edge shared by tied values leaves a bin empty)
+                    continue
                 lo, hi = wilson(k, n)
                 rate = k / n if n else float("nan")
                 centres.append(0.5 * (low + high))
                 rates.append(rate)
-                err[0].append(rate - lo)
-                err[1].append(hi - rate)
+                err[0].append(max(rate - lo, 0.0))
+                err[1].append(max(hi - rate, 0.0))
             ax.errorbar(centres, rates, yerr=err, marker="o", capsize=3)
             ax.set_ylim(-0.05, 1.05)
             ax.set_title(e["feature"], fontsize=8)
