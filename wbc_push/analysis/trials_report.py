@@ -204,7 +204,9 @@ def write_trials_report(out_dir: str | Path, rows: Sequence[Row], plan: TrialsPl
         lines.append("Every trial recovered.")
     else:
         lines += [f"The {min(len(worst), WORST)} of {len(worst)} failed trials at the smallest pushes; each command "
-                  "replays the trial exactly (the same drawn robot, noise and push) and writes its log.", ""]
+                  "replays the trial (the same drawn robot, noise and push, bit for bit) and writes its log; the "
+                  "controller's arithmetic is not bit-reproducible from process to process, and a trial near "
+                  "its limit can end otherwise (docs/sim2real.md, Replay).", ""]
         for r in worst[:WORST]:
             log = f"trial-{r['trial_seed']}.npz"
             outcome = f"fell at {float(r['fall_time_s']):.2f} s" if r["fall_time_s"] else "not recovered"
