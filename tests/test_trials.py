@@ -87,6 +87,14 @@ def test_rows_are_written_as_trials_finish_and_resume_runs_only_the_missing(tmp_
     assert rows[3]["recovered"] == "0" and rows[4]["recovered"] == "1" and rows[4]["final_com_speed_mps"] == "0.04"
 
 
+def test_a_resume_with_another_plan_is_refused_naming_the_setting(tmp_path, stub_fields):
+    run_trials(TrialsPlan(n=2, dv_values=(0.42,)), tmp_path, evaluate=stub_trial, progress=False)
+    with pytest.raises(ValueError, match=r"trials-plan.json: the trials there were drawn with dv_values"):
+        run_trials(TrialsPlan(n=4, dv_values=(0.3,)), tmp_path, resume=True, evaluate=stub_trial, progress=False)
+    assert len(run_trials(TrialsPlan(n=4, dv_values=(0.42,)), tmp_path, resume=True, evaluate=stub_trial,
+                          progress=False)) == 4
+
+
 def test_a_row_cut_short_is_dropped_and_runs_again_on_resume(tmp_path, stub_fields):
     plan = TrialsPlan(n=4, dv_values=(0.42,))
     run_trials(plan, tmp_path, evaluate=stub_trial, progress=False)

@@ -15,7 +15,9 @@ the complete rows and runs only the trials missing); the workers are `wbc_push.r
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import json
 import math
 import shlex
 import sys
@@ -25,9 +27,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
+from wbc_push.output import atomic_write_text, json_text
 from wbc_push.runner import RowFile, duration_text, eta_seconds, run_jobs
 
 CSV_NAME = "trials.csv"
+PLAN_NAME = "trials-plan.json"   # what the rows were drawn with: a resume must draw the same way
 BASE_FIELDS = ("trial_seed", "gait", "variant", "direction_deg", "phase", "dv_fraction", "dv_mps", "recovered",
                "fell", "fall_time_s", "final_com_speed_mps", "steps_taken", "qp_failures", "stale_inputs")
 
@@ -219,6 +223,25 @@ def _progress(done: int, total: int, row: Mapping, recovered: int, started: floa
             f"elapsed {duration_text(elapsed)}  ETA {duration_text(eta)}")
 
 
+def plan_record(plan: TrialsPlan) -> dict:
+    """What decides a seed's trial (everything but how many trials there are)."""
+    record = dataclasses.asdict(plan)
+    for key in ("n", "first_seed"):
+        record.pop(key)
+    return json.loads(json.dumps(record))       # tuples as lists, as the file holds them
+
+
+def check_plan(path: Path, plan: TrialsPlan) -> None:
+    """Raise a ValueError naming the first setting in which `plan` differs from the one at `path`."""
+    if not path.exists():
+        return
+    old, new = json.loads(path.read_text()), plan_record(plan)
+    for key in new:
+        if old.get(key) != new[key]:
+            raise ValueError(f"{path}: the trials there were drawn with {key} = {old.get(key)!r}, not "
+                             f"{new[key]!r}; resume with the same options or use another --out")
+
+
 def run_trials(plan: TrialsPlan, out_dir: str | Path, resume: bool = False, workers: int = 1,
                executor: str = "process", scheduler: str | None = None, progress: TextIO | bool = True,
                evaluate=None) -> list[dict[str, str]]:
@@ -229,6 +252,9 @@ def run_trials(plan: TrialsPlan, out_dir: str | Path, resume: bool = False, work
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / CSV_NAME
+    if resume:
+        check_plan(out_dir / PLAN_NAME, plan)
+    atomic_write_text(out_dir / PLAN_NAME, json_text(plan_record(plan)) + "\n")
     fields = csv_fields(plan)
     rows_file = RowFile(path, fields)
     wanted = set(plan.seeds)

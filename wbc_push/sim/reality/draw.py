@@ -15,7 +15,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wbc_push.sim.reality.profile import AXIS, JOINT, LINK, LINK_AXIS, PARAMETERS, TRIAL, Parameter, RealityProfile
+from wbc_push.sim.reality.profile import (
+    AXIS,
+    JOINT,
+    LINK,
+    LINK_AXIS,
+    PARAMETER_BY_NAME,
+    PARAMETERS,
+    TRIAL,
+    Parameter,
+    RealityProfile,
+)
 
 AXES = ("x", "y", "z")
 PARAMS_STREAM, RUNTIME_STREAM, PUSH_STREAM = 0, 1, 2
@@ -51,7 +61,7 @@ class RealityParams:
 
     def neutral(self, name: str) -> bool:
         """Whether `name` leaves the simulation as it is (every entry at its neutral value)."""
-        p = next(q for q in PARAMETERS if q.name == name)
+        p = PARAMETER_BY_NAME[name]
         return name not in self.set_by_profile or bool(np.all(self.values[name] == p.neutral))
 
     def any_effect(self) -> bool:
