@@ -122,9 +122,9 @@ def test_a_standing_push_trial_is_the_same_with_and_without_the_default_profile(
     """Closed loop: the outcome is the same and the log the same up to the solver's rounding: two runs of the
     same trial without any profile, in one process, differ by ~1e-11 m and ~1e-5 N m already (numpy's array
     alignment; see `TrialRun.finish_forked`), so the bounds are 1e-7 m and 1e-3 N m."""
-    spec = TrialSpec(push=PushRequest("pelvis", 0.0, 0.3, 0.1), duration=1.6)
+    spec = TrialSpec(push=PushRequest("pelvis", 0.0, 0.3, 0.1), duration=1.4)     # the push starts at 1 s
     plain = run_trial(spec, keep_log=True)
-    default = run_trial(TrialSpec(push=spec.push, duration=1.6, reality="default", trial_seed=3), keep_log=True)
+    default = run_trial(TrialSpec(push=spec.push, duration=1.4, reality="default", trial_seed=3), keep_log=True)
     assert (plain.recovered, plain.fell, plain.ticks) == (default.recovered, default.fell, default.ticks)
     for key, atol in (("com_true", 1e-7), ("com_est", 1e-7), ("pelvis", 1e-7), ("tau_cmd", 1e-3)):   # m, N m
         np.testing.assert_allclose(default.log[key], plain.log[key], rtol=0.0, atol=atol, err_msg=key)

@@ -121,6 +121,7 @@ KILLED_RUN = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow        # two fresh interpreters importing wbc_push: ~5 s of CPU
 def test_kill_9_half_way_then_resume_gives_the_same_table(tmp_path, stub_fields):
     whole, killed = tmp_path / "whole", tmp_path / "killed"
     run_trials(TrialsPlan(n=20, dv_values=(0.42,)), whole, evaluate=stub_trial, progress=False)
