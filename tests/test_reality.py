@@ -297,3 +297,17 @@ def test_switching_a_table_off_keeps_every_other_draw_and_makes_it_neutral(g1):
     assert off.value("model.floor_friction") == 1.0       # the task file's, not a draw
     with pytest.raises(ValueError, match="unknown reality table 'imus'"):
         profile.without({"imus"})
+
+
+def test_the_attitude_error_has_its_std_and_correlation_time():
+    from wbc_push.sim.reality.imu import AttitudeError
+
+    period, tau, std = 0.002, 0.05, 0.01
+    error = AttitudeError(std, tau, period, np.random.default_rng(3))
+    n = np.array([error.sample() for _ in range(100_000)])[:, 0]
+    assert n.std() == pytest.approx(std, rel=0.1)
+    lag = round(tau / period)        # autocorrelation exp(−Δt/τ): e⁻¹ one correlation time apart
+    assert np.corrcoef(n[:-lag], n[lag:])[0, 1] == pytest.approx(math.exp(-1.0), abs=0.05)
+    white = np.array([AttitudeError(std, 0.0, period, np.random.default_rng(4)).sample() for _ in range(2)])
+    assert white.shape == (2, 2)
+    assert AttitudeError(0.0, tau, period, np.random.default_rng(5)).sample() is None

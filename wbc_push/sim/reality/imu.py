@@ -6,11 +6,17 @@ physical sensor's frame in the model's IMU frame: M = R_x(roll_m) R_y(pitch_m). 
 Its attitude filter reports
 
     q = D(t) ⊗ (R M) ⊗ N,   D(t) = R_z(ψ̇ t)  (yaw drift about world z at ψ̇, from 0 at t = 0),
-                             N = R_x(n_r) R_y(n_p), n_r, n_p ~ N(0, σ²) per sample (roll and pitch noise),
+                             N = R_x(n_r) R_y(n_p)  (the filter's roll and pitch error),
 
 and its rate and specific-force sensors, in its own frame,
 
     ω = Mᵀ ω_model + b_ω + n_ω,   a = Mᵀ a_model + b_a + n_a,   n ~ N(0, σ² I) per sample.
+
+The roll and pitch errors n are a first-order Gauss-Markov process per axis (`AttitudeError`): with T the
+sample period and τ the correlation time, n_k = a n_{k−1} + √(1 − a²) σ w_k, w_k ~ N(0, 1), a = exp(−T/τ),
+started from N(0, σ²): stationary, std σ, autocorrelation exp(−|Δt|/τ). An attitude filter integrates the
+gyro and corrects it slowly with the accelerometer, so its error wanders rather than jumping from sample to
+sample; τ = 0 makes it white (a new draw every sample).
 
 The controller still assumes the sensor is the model's IMU frame: the mounting error, drift, biases and
 noise reach it as they would on a robot.
@@ -39,6 +45,27 @@ def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
+class AttitudeError:
+    """The filter's roll and pitch error, a first-order Gauss-Markov process per axis (module docstring)."""
+
+    def __init__(self, std: float, correlation_time: float, period: float, rng: np.random.Generator) -> None:
+        self.std = float(std)
+        self.a = math.exp(-period / correlation_time) if correlation_time > 0.0 else 0.0
+        self.rng = rng
+        self._n: np.ndarray | None = None
+
+    @property
+    def active(self) -> bool:
+        return self.std > 0.0
+
+    def sample(self) -> np.ndarray | None:
+        if not self.active:
+            return None
+        w = self.rng.normal(0.0, self.std, 2)
+        self._n = w if self._n is None else self.a * self._n + math.sqrt(1.0 - self.a * self.a) * w
+        return self._n
+
+
 def yaw_of(q: np.ndarray) -> float:
     """The z-y-x yaw (rad) of a (w, x, y, z) quaternion."""
     w, x, y, z = (float(v) for v in q)
@@ -47,9 +74,8 @@ def yaw_of(q: np.ndarray) -> float:
 
 @dataclass(frozen=True)
 class ImuModel:
-    """One trial's IMU errors (see the module docstring); `rng` draws the per-sample noise."""
+    """One trial's IMU errors but the filter's roll and pitch error (`AttitudeError`, which keeps a state)."""
 
-    roll_pitch_noise: float        # rad (std)
     yaw_drift_rate: float          # rad/s
     mounting: np.ndarray           # quaternion M (w, x, y, z)
     gyro_bias: np.ndarray          # rad/s, 3
@@ -58,33 +84,35 @@ class ImuModel:
     acc_noise: float               # m/s² (std)
 
     @staticmethod
-    def from_params(roll_pitch_noise_rad: float, yaw_drift_deg_per_min: float, mounting_roll_deg: float,
+    def from_params(yaw_drift_deg_per_min: float, mounting_roll_deg: float,
                     mounting_pitch_deg: float, gyro_bias: np.ndarray, gyro_noise: float, acc_bias: np.ndarray,
                     acc_noise: float) -> ImuModel:
         mount = mul(axis_quat(0, math.radians(mounting_roll_deg)), axis_quat(1, math.radians(mounting_pitch_deg)))
-        return ImuModel(roll_pitch_noise_rad, math.radians(yaw_drift_deg_per_min) / 60.0, mount,
+        return ImuModel(math.radians(yaw_drift_deg_per_min) / 60.0, mount,
                         np.asarray(gyro_bias, float), gyro_noise, np.asarray(acc_bias, float), acc_noise)
 
     @property
     def mounted(self) -> bool:
         return not (self.mounting[0] == 1.0 and not self.mounting[1:].any())
 
-    def orientation(self, q_model: np.ndarray, t: float, rng: np.random.Generator) -> np.ndarray:
-        """The attitude filter's quaternion at time `t` for the model's IMU orientation `q_model`."""
+    def orientation(self, q_model: np.ndarray, t: float, error: np.ndarray | None) -> np.ndarray:
+        """The attitude filter's quaternion at time `t` for the model's IMU orientation `q_model`, with this
+        sample's roll and pitch `error` (rad; None: none)."""
         q = mul(q_model, self.mounting) if self.mounted else np.array(q_model, float)
         if self.yaw_drift_rate != 0.0:
             q = mul(axis_quat(2, self.yaw_drift_rate * t), q)
-        if self.roll_pitch_noise > 0.0:
-            n = rng.normal(0.0, self.roll_pitch_noise, 2)
-            q = mul(q, mul(axis_quat(0, n[0]), axis_quat(1, n[1])))
+        if error is not None:
+            q = mul(q, mul(axis_quat(0, float(error[0])), axis_quat(1, float(error[1]))))
         return q
 
     def _to_sensor(self, v: np.ndarray) -> np.ndarray:
+        """Mᵀ v with MuJoCo's own rotation (plain C loops: no numpy reduction whose rounding could vary)."""
         if not self.mounted:
             return v
-        R = np.zeros(9)
-        mujoco.mju_quat2Mat(R, self.mounting)
-        return R.reshape(3, 3).T @ v
+        inverse, out = np.zeros(4), np.zeros(3)
+        mujoco.mju_negQuat(inverse, self.mounting)
+        mujoco.mju_rotVecQuat(out, np.ascontiguousarray(v, dtype=float), inverse)
+        return out
 
     def gyro(self, omega_model: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         out = self._to_sensor(omega_model)

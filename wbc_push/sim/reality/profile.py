@@ -42,7 +42,9 @@ class Parameter:
 # The catalogue: what the simulator can be made to get wrong (validation limits: what the models can run).
 PARAMETERS: tuple[Parameter, ...] = (
     Parameter("imu", "roll_pitch_noise_rad", TRIAL, 0.0, 0.0, 0.2,
-              "std of white noise on the attitude filter's roll and pitch, per sample"),
+              "std of the attitude filter's roll and pitch error"),
+    Parameter("imu", "roll_pitch_correlation_s", TRIAL, 0.0, 0.0, 60.0,
+              "correlation time of that error (Gauss-Markov; 0: white, a new draw every sample)"),
     Parameter("imu", "yaw_drift_deg_per_min", TRIAL, 0.0, -60.0, 60.0,
               "the attitude filter's yaw drifts at this rate about world z"),
     Parameter("imu", "mounting_roll_deg", TRIAL, 0.0, -10.0, 10.0, "IMU mounted rolled by this about its x"),

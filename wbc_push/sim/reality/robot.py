@@ -18,7 +18,7 @@ import numpy as np
 from wbc_push.sim.reality.actuator import Drives, scale_armature, set_joint_friction
 from wbc_push.sim.reality.draw import RUNTIME_STREAM, RealityParams, streams
 from wbc_push.sim.reality.encoder import Encoders
-from wbc_push.sim.reality.imu import ImuModel
+from wbc_push.sim.reality.imu import AttitudeError, ImuModel
 from wbc_push.sim.reality.latency import CommandQueue, StateStream
 from wbc_push.sim.reality.mismatch import apply_masses, set_floor_friction
 from wbc_push.sim.reality.torque import TorqueSensor
@@ -33,11 +33,11 @@ class RealRobot:
         self.params = p = params
         self.control_period, self.physics_step = control_period, physics_step
         v, s = p.value, p.scalar
-        self.imu = ImuModel.from_params(s("imu.roll_pitch_noise_rad"), s("imu.yaw_drift_deg_per_min"),
+        self.imu = ImuModel.from_params(s("imu.yaw_drift_deg_per_min"),
                                         s("imu.mounting_roll_deg"), s("imu.mounting_pitch_deg"),
                                         v("imu.gyro_bias_rps"), s("imu.gyro_noise_rps"),
                                         v("imu.accelerometer_bias_mps2"), s("imu.accelerometer_noise_mps2"))
-        self.imu_active = any(not p.neutral(f"imu.{k}") for k in (
+        self.imu_active = any(not p.neutral(f"imu.{k}") for k in (   # (a correlation time alone does nothing)
             "roll_pitch_noise_rad", "yaw_drift_deg_per_min", "mounting_roll_deg", "mounting_pitch_deg",
             "gyro_bias_rps", "gyro_noise_rps", "accelerometer_bias_mps2", "accelerometer_noise_mps2"))
         self.torque_active = any(not p.neutral(f"joint_torque.{k}") for k in ("scale", "offset_nm", "noise_nm",
@@ -74,6 +74,8 @@ class RealRobot:
         """Afresh: the runtime noise stream from its seed, empty filters, stream and command link."""
         p, s = self.params, self.params.scalar
         self.rng = streams(p.trial_seed)[RUNTIME_STREAM]
+        self.attitude = AttitudeError(s("imu.roll_pitch_noise_rad"), s("imu.roll_pitch_correlation_s"),
+                                      self.control_period, self.rng)
         self.torque = TorqueSensor(p.value("joint_torque.scale"), p.value("joint_torque.offset_nm"),
                                    s("joint_torque.noise_nm"), s("joint_torque.time_constant_s"), self.control_period)
         self.stream: StateStream[RobotState] = StateStream(s("latency.state_delay_s"), s("latency.state_jitter_s"),
@@ -89,7 +91,7 @@ class RealRobot:
         if self.torque_active:
             changes["tau"] = self.torque.read(state.tau, self.rng)
         if self.imu_active:
-            changes["imu_quat"] = self.imu.orientation(state.imu_quat, state.t, self.rng)
+            changes["imu_quat"] = self.imu.orientation(state.imu_quat, state.t, self.attitude.sample())
             changes["imu_gyro"] = self.imu.gyro(state.imu_gyro, self.rng)
             changes["imu_acc"] = self.imu.accelerometer(state.imu_acc, self.rng)
         return dataclasses.replace(state, **changes) if changes else state
