@@ -93,6 +93,14 @@ def test_a_resume_with_another_plan_is_refused_naming_the_setting(tmp_path, stub
         run_trials(TrialsPlan(n=4, dv_values=(0.3,)), tmp_path, resume=True, evaluate=stub_trial, progress=False)
     assert len(run_trials(TrialsPlan(n=4, dv_values=(0.42,)), tmp_path, resume=True, evaluate=stub_trial,
                           progress=False)) == 4
+    profile = tmp_path / "mine.toml"
+    profile.write_text("[latency]\nstate_delay_s = 0.002\n")
+    run_trials(TrialsPlan(n=2, profile=str(profile), dv_values=(0.42,)), tmp_path / "b", evaluate=stub_trial,
+               progress=False)
+    profile.write_text("[latency]\nstate_delay_s = 0.004\n")       # edited between the run and its resume
+    with pytest.raises(ValueError, match="profile_sha256"):
+        run_trials(TrialsPlan(n=4, profile=str(profile), dv_values=(0.42,)), tmp_path / "b", resume=True,
+                   evaluate=stub_trial, progress=False)
 
 
 def test_a_row_cut_short_is_dropped_and_runs_again_on_resume(tmp_path, stub_fields):

@@ -224,10 +224,16 @@ def _progress(done: int, total: int, row: Mapping, recovered: int, started: floa
 
 
 def plan_record(plan: TrialsPlan) -> dict:
-    """What decides a seed's trial (everything but how many trials there are)."""
+    """What decides a seed's trial (everything but how many trials there are), with the SHA-256 of the
+    profile's text: a profile edited between a run and its resume draws other trials from the same seeds."""
+    import hashlib
+
+    from wbc_push.config import resolve_data_file
+
     record = dataclasses.asdict(plan)
     for key in ("n", "first_seed"):
         record.pop(key)
+    record["profile_sha256"] = hashlib.sha256(resolve_data_file("reality", plan.profile).read_bytes()).hexdigest()
     return json.loads(json.dumps(record))       # tuples as lists, as the file holds them
 
 
