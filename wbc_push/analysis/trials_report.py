@@ -128,6 +128,8 @@ def sensitivity_figures(entries: Sequence[dict], out_dir: Path) -> list[Path]:
             ax.errorbar(centres, rates, yerr=err, marker="o", capsize=3)
             ax.set_ylim(-0.05, 1.05)
             ax.set_title(e["feature"], fontsize=8)
+            ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 3))    # (mm-sized offsets, ms delays)
+            ax.locator_params(axis="x", nbins=5)
             ax.set_ylabel("recovered per quartile")
             ax.grid(True, alpha=0.3)
         fig.tight_layout()
