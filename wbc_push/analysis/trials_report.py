@@ -64,9 +64,12 @@ def success_vs_dv_figure(rows: Sequence[Row], gait: str, path: Path) -> Path:
     for i, phase in enumerate(phases):
         ax = fig.add_subplot((len(phases) + 1) // 2, min(len(phases), 2), i + 1)
         here = [r for r in rows if float(r["phase"]) == phase]
-        for (direction,), group in groups(here, ("direction_deg",)).items():
+        by_direction = groups(here, ("direction_deg",))
+        spread = 0.002 * (max((float(r["dv_mps"]) for r in here), default=0.0) or 1.0)
+        for i, ((direction,), group) in enumerate(by_direction.items()):
             points = groups(group, ("dv_mps",))
-            dv = np.array([key[0] for key in points])
+            # directions with the same ΔV side by side (shifted by a fraction of a percent), not on top
+            dv = np.array([key[0] for key in points]) + spread * (i - 0.5 * (len(by_direction) - 1))
             stats = [rate_line(g) for g in points.values()]
             rate = np.array([s[2] for s in stats])
             # (the interval's ends round to a hair past the rate at 0 or n of n: error bars are never negative)
