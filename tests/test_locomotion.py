@@ -236,6 +236,18 @@ def test_a_standing_step_starts_with_one_foot_unloaded_only_when_that_foot_is_th
         assert locomotion.capture_steps == []
 
 
+def test_a_first_estimate_with_one_foot_not_yet_felt_starts_standing_over_the_legs_soles(make, g1):
+    """The first sample may find a foot not yet loaded enough to be felt (no anchor): the standing COG target
+    is over the middle of the soles where the leg kinematics put them, as with both felt."""
+    robot, felt = make()
+    both = felt.update(robot.estimate(0.0), NO_PUSH)
+    robot, locomotion = make()
+    robot.stance = ("left",)
+    out = locomotion.update(robot.estimate(0.0), NO_PUSH)
+    assert out.mode is Mode.STAND
+    np.testing.assert_allclose(out.com.position, both.com.position, atol=1e-12)
+
+
 # --- walking ----------------------------------------------------------------------------------------
 
 def test_a_walk_starts_once_settled_plays_its_pattern_and_ends_standing(make, tasks):

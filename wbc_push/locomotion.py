@@ -191,7 +191,10 @@ class Locomotion:
         """The first tick: the heading frame, the standing COG target over the middle of the soles."""
         heading = self._heading = est.heading
         offsets = {f.name: heading @ np.array([*sole_centre(f), 0.0]) for f in self.robot.feet}   # world
-        support = np.mean([est.sole_positions[f] + offsets[f] for f in self.feet], axis=0)
+        # a foot not felt on the floor yet (its first samples carry little load) is where the legs put it
+        soles = {f: est.sole_positions[f] if f in est.sole_positions
+                 else est.terms.contacts[self._sole_frames[f]].translation for f in self.feet}
+        support = np.mean([soles[f] + offsets[f] for f in self.feet], axis=0)
         self._standing_height = float(support[2] + self.robot.nominal_cog_height)
         self._com = ComReference.at_rest(support + np.array([0.0, 0.0, self.robot.nominal_cog_height]))
         offsets = {f: offset[:2] for f, offset in offsets.items()}
