@@ -53,6 +53,30 @@ def sole_centre(foot: FootSpec) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class DriveSpec:
+    """The motor drives as the joint stream meets them (`[drive]` of the robot file).
+
+    `damping_kd` (N m s/rad per joint) is the damping command's gain: kp = 0, kd = damping_kd, q = measured,
+    dq = 0, tau = 0, which the runner sends when its stream is lost or it stops, and which a simulated drive
+    applies when commands stop arriving for `command_timeout` seconds."""
+
+    damping_kd: np.ndarray
+    command_timeout: float
+
+
+@dataclass(frozen=True)
+class UnitreeSpec:
+    """What the Unitree low-level DDS interface needs beyond the joints (`[unitree]` of the robot file):
+    the IDL family (`unitree_hg` for the G1), `LowCmd_.mode_pr` (0 = PR: serial pitch/roll ankle and waist),
+    the motor mode that enables a motor (1) and the motor slots the robot file's joints fill, in order."""
+
+    idl: str
+    mode_pr: int
+    motor_mode: int
+    motor_index: tuple[int, ...]
+
+
+@dataclass(frozen=True)
 class RobotSpec:
     """Everything robot-specific, read from one robot file and checked against its URDF."""
 
@@ -75,6 +99,8 @@ class RobotSpec:
     nominal_cog_height: float
     max_step_length: float
     min_step_time: float
+    drive: DriveSpec
+    unitree: UnitreeSpec | None
     q_min: np.ndarray = field(repr=False)
     q_max: np.ndarray = field(repr=False)
     v_max: np.ndarray = field(repr=False)
@@ -147,6 +173,8 @@ def load_robot(name_or_path: str) -> RobotSpec:
     if not full.existFrame(imu_link):
         raise ConfigError(path, "sensors.imu_link", "a link of the URDF", imu_link)
     balance = root.section("balance")
+    drive = _drive(path, root.section("drive"), n)
+    unitree = _unitree(path, root.section("unitree"), n) if root.has("unitree") else None
     spec = RobotSpec(
         path=path,
         name=model_sec.string("name"),
@@ -167,6 +195,8 @@ def load_robot(name_or_path: str) -> RobotSpec:
         nominal_cog_height=balance.number("nominal_cog_height_m", low=0.05, high=3.0),
         max_step_length=balance.number("max_step_length_m", low=0.0, high=3.0),
         min_step_time=balance.number("min_step_time_s", low=0.01, high=10.0),
+        drive=drive,
+        unitree=unitree,
         q_min=q_min,
         q_max=q_max,
         v_max=full.velocityLimit[6:].copy(),
@@ -174,6 +204,33 @@ def load_robot(name_or_path: str) -> RobotSpec:
     )
     check_known_keys(root)
     return spec
+
+
+def _drive(path: Path, sec: Section, n: int) -> DriveSpec:
+    """The `[drive]` table: the damping gains (positive: a damping command must damp) and the drive timeout."""
+    kd = sec.array("damping_kd", (n,))
+    if not np.all(kd > 0):
+        raise ConfigError(path, "drive.damping_kd", "positive numbers (a damping command has kd > 0)", kd.tolist())
+    return DriveSpec(kd, sec.number("command_timeout_s", low=1e-3, high=10.0))
+
+
+UNITREE_IDLS = ("unitree_hg",)
+UNITREE_MOTOR_SLOTS = {"unitree_hg": 35}   # the IDL's fixed MotorCmd_/MotorState_ array length
+
+
+def _unitree(path: Path, sec: Section, n: int) -> UnitreeSpec:
+    """The `[unitree]` table, checked against the IDL family's motor slots."""
+    idl = sec.string("idl", UNITREE_IDLS)
+    mode_pr = sec.number("mode_pr", low=0, high=1)
+    motor_mode = sec.number("motor_mode", low=0, high=255)
+    index = sec.array("motor_index", (n,))
+    slots = UNITREE_MOTOR_SLOTS[idl]
+    if (not np.all(index == np.round(index)) or np.any(index < 0) or np.any(index >= slots)
+            or len(set(index.tolist())) != n):
+        raise ConfigError(path, "unitree.motor_index", f"{n} distinct integers in [0, {slots - 1}]", index.tolist())
+    if mode_pr != int(mode_pr) or motor_mode != int(motor_mode):
+        raise ConfigError(path, "unitree.mode_pr", "integers for mode_pr and motor_mode", [mode_pr, motor_mode])
+    return UnitreeSpec(idl, int(mode_pr), int(motor_mode), tuple(int(i) for i in index))
 
 
 def _urdf_model(path: Path, model_sec: Section) -> tuple[Path, Path, pin.Model]:
