@@ -37,7 +37,10 @@ from wbc_push.taskfile import TaskConfig, load_tasks, task_table
 from wbc_push.variants import VARIANTS, can_walk
 
 PROG = "wbc-push"
-COMMANDS = ("stand", "walk", "push", "demo", "reproduce", "envelope")
+COMMANDS = ("stand", "walk", "push", "demo", "reproduce", "envelope", "run", "sim-robot")
+TRANSPORTS = ("udp", "dds")
+MAX_PORT = 65_535
+MAX_DOMAIN = 232                 # DDS domain ids (the RTPS port mapping allows 0..232)
 # Ranges of the arguments that no robot or task file sets: what the commands can run, not tuning.
 ANGLE_LIMIT_DEG = 360.0          # --yaw, --direction: degrees in [-360, 360]
 START_LIMIT_M = 1.0e4            # --start-x, --start-y: within 10 km of the origin (the floor is a plane)
@@ -276,6 +279,85 @@ def cmd_envelope(args: argparse.Namespace) -> int:
 
 # --- the parser: structure only; every value is a string until `validate_args` ---------------------------
 
+def _links(args: argparse.Namespace, robot: RobotSpec, side: str):
+    """The transport of `run` (side "controller") or `sim-robot` (side "robot") from the command line."""
+    if args.transport == "udp":
+        from wbc_push.bridge.udp import UdpControllerLink, UdpRobotLink
+
+        here, there = (args.controller_port, args.robot_port) if side == "controller" else \
+            (args.robot_port, args.controller_port)
+        cls = UdpControllerLink if side == "controller" else UdpRobotLink
+        return cls(robot, listen=(args.host, here), peer=(args.host, there))
+    from wbc_push.bridge.dds import DdsControllerLink, DdsRobotLink
+
+    cls = DdsControllerLink if side == "controller" else DdsRobotLink
+    return cls(robot, domain=args.domain, interface=args.interface)
+
+
+def _stream_summary(title: str, payload: dict, as_json: bool) -> None:
+    if as_json:
+        print(json_text(payload))
+        return
+    print(title)
+    for key, value in payload.items():
+        print(f"  {key:<22} {value}")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """The controller on a joint stream: the runner until SIGINT / SIGTERM (or --duration), then exit 0."""
+    from wbc_push.bridge.config import load_runner_config
+    from wbc_push.bridge.runner import Runner, install_stop_signals
+    from wbc_push.controller import PushRecoveryController
+
+    logging.getLogger("wbc_push.bridge").setLevel(logging.INFO)
+    robot, tasks = load_robot(args.robot), load_tasks(args.tasks)
+    link = _links(args, robot, "controller")
+    runner = Runner(PushRecoveryController(robot, tasks.controller), link, load_runner_config(tasks))
+    if args.walk is not None:
+        runner.walk(args.walk, args.after)
+    install_stop_signals(runner)
+    try:
+        report = runner.run(args.duration)
+    finally:
+        link.close()
+    report = {"transport": args.transport, **report}
+    _stream_summary("wbc-push run", report, args.json)
+    return 0
+
+
+def cmd_sim_robot(args: argparse.Namespace) -> int:
+    """Our MuJoCo world as a robot on a joint stream, in real time, until SIGINT / SIGTERM or --duration."""
+    import signal
+
+    from wbc_push.sim.robot_process import SimRobot
+
+    logging.getLogger("wbc_push.sim.robot_process").setLevel(logging.INFO)
+    robot, tasks = load_robot(args.robot), load_tasks(args.tasks)
+    link = _links(args, robot, "robot")
+    sim_robot = SimRobot(robot, tasks, link, tuple(args.push), noise=args.noise, seed=args.seed)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: sim_robot.request_stop())
+    try:
+        report = sim_robot.run(args.duration)
+    finally:
+        link.close()
+    _stream_summary("wbc-push sim-robot", {"transport": args.transport, **report}, args.json)
+    return 0
+
+
+def _stream_options(p: argparse.ArgumentParser) -> None:
+    _files(p)
+    p.add_argument("--transport", default="udp", metavar="{" + ",".join(TRANSPORTS) + "}",
+                   help="udp (our schema, docs/stream.md) or dds (Unitree's rt/lowcmd, rt/lowstate; the dds extra)")
+    p.add_argument("--duration", default=None, metavar="S", help="stop after this many seconds (default: at a signal)")
+    p.add_argument("--host", default="127.0.0.1", help="udp: the address both processes use (default 127.0.0.1)")
+    p.add_argument("--robot-port", default="47001", metavar="PORT", help="udp: the robot listens here")
+    p.add_argument("--controller-port", default="47002", metavar="PORT", help="udp: the controller listens here")
+    p.add_argument("--domain", default="1", metavar="ID", help="dds: domain id (default 1, the simulator's; robot: 0)")
+    p.add_argument("--interface", default="lo", help="dds: network interface (default lo)")
+    _output(p)
+
+
 def _start_pose(p: argparse.ArgumentParser) -> None:
     p.add_argument("--yaw", default="0", metavar="DEG",
                    help="the robot's heading at start, degrees about world z in [-360, 360] (default 0: facing "
@@ -391,6 +473,23 @@ def build_parser() -> argparse.ArgumentParser:
     _output(envelope, "print one JSON object with the rows on stdout")
     _start_pose(envelope)
     envelope.set_defaults(func=cmd_envelope)
+
+    run = sub.add_parser("run", help="the controller on a joint stream (the runner), until a signal or --duration")
+    _stream_options(run)
+    run.add_argument("--walk", default=None, metavar="N", help="walk N steps along the heading, --after S into control")
+    run.add_argument("--after", default="0", metavar="S", help="with --walk: seconds after control begins (default 0)")
+    run.set_defaults(func=cmd_run)
+
+    sim_robot = sub.add_parser("sim-robot", help="the MuJoCo world as a robot on a joint stream, in real time")
+    _stream_options(sim_robot)
+    sim_robot.add_argument("--push", action="append", default=[], metavar="T:DIR:DV",
+                           help="a push T s after the first command, toward DIR degrees (0 = forward), of DV m/s "
+                                "(impulse / mass); repeat for more")
+    sim_robot.add_argument("--push-duration", default="0.1", metavar="S", help="seconds each push acts (default 0.1)")
+    sim_robot.add_argument("--body", default="pelvis", help="body the pushes act on")
+    sim_robot.add_argument("--noise", action="store_true", help="add the task file's [sim.noise] to every reading")
+    sim_robot.add_argument("--seed", default="0", metavar="N", help="sensor noise seed (with --noise)")
+    sim_robot.set_defaults(func=cmd_sim_robot)
     return parser
 
 
@@ -523,7 +622,8 @@ def validate_args(args: argparse.Namespace) -> argparse.Namespace:
     it names; raises `UsageError` for the first value that is not allowed."""
     c = _Checker(args)
     command = args.command
-    c.start_pose()
+    if command not in ("run", "sim-robot"):       # the stream's robot starts where its world puts it
+        c.start_pose()
     if command in ("stand", "walk", "push"):
         c.choice("variant", VARIANTS)
         if command == "stand":
@@ -553,6 +653,42 @@ def validate_args(args: argparse.Namespace) -> argparse.Namespace:
             c.integer("workers", 1, MAX_WORKERS)
         c.robot()
         c.tasks(command)
+    elif command in ("run", "sim-robot"):
+        c.choice("transport", TRANSPORTS)
+        if args.duration is not None:
+            c.number("duration", "seconds, a number > 0", lambda x: x > 0.0)
+        c.integer("robot_port", 1, MAX_PORT)
+        c.integer("controller_port", 1, MAX_PORT)
+        c.integer("domain", 0, MAX_DOMAIN)
+        if not args.host or not args.interface:
+            raise c.fail("--host" if not args.host else "--interface", "a non-empty name", "")
+        if command == "run":
+            if args.walk is not None:
+                c.integer("walk", 1, MAX_STEPS)
+            c.number("after", "seconds, a number >= 0", lambda x: x >= 0.0)
+        else:
+            c.integer("seed", 0, MAX_SEED)
+            duration = c.number("push_duration", "seconds, a number > 0", lambda x: x > 0.0)
+        robot, tasks = c.robot(), c.tasks("runner")
+        from wbc_push.bridge.config import load_runner_config
+
+        try:
+            load_runner_config(tasks)
+        except ConfigError as exc:
+            raise c.fail("--tasks", f"a valid task file: {exc}") from None
+        if command == "sim-robot":
+            from wbc_push.sim.robot_process import parse_push
+
+            body = c.body(robot)
+            pushes = []
+            for text in args.push:
+                try:
+                    pushes.append(parse_push(text, body, duration))
+                except ValueError as exc:
+                    raise c.fail("--push", str(exc), text) from None
+            args.push = pushes
+        if args.transport == "dds" and robot.unitree is None:
+            raise c.fail("--transport", "udp, or dds with a robot file that has a [unitree] table", "dds")
     elif command == "envelope":
         c.choice("gait", GAITS)
         variants = [v.strip() for v in args.variants.split(",")]
