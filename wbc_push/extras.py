@@ -11,7 +11,8 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-EXTRA_OF_MODULE = {"matplotlib": "plots", "imageio": "plots", "placo": "bench", "distributed": "distributed"}
+EXTRA_OF_MODULE = {"matplotlib": "plots", "imageio": "plots", "placo": "bench", "distributed": "distributed",
+                   "cyclonedds": "dds"}
 """Top-level module -> the extra of `pyproject.toml` that installs it."""
 
 

@@ -74,6 +74,8 @@ class UnitreeSpec:
     mode_pr: int
     motor_mode: int
     motor_index: tuple[int, ...]
+    tick_period: float          # LowState_.tick counts this long (s): the state's time is tick · tick_period
+    simulated_mode_machine: int  # the LowState_.mode_machine our simulated robot reports
 
 
 @dataclass(frozen=True)
@@ -230,7 +232,11 @@ def _unitree(path: Path, sec: Section, n: int) -> UnitreeSpec:
         raise ConfigError(path, "unitree.motor_index", f"{n} distinct integers in [0, {slots - 1}]", index.tolist())
     if mode_pr != int(mode_pr) or motor_mode != int(motor_mode):
         raise ConfigError(path, "unitree.mode_pr", "integers for mode_pr and motor_mode", [mode_pr, motor_mode])
-    return UnitreeSpec(idl, int(mode_pr), int(motor_mode), tuple(int(i) for i in index))
+    machine = sec.number("simulated_mode_machine", low=0, high=255)
+    if machine != int(machine):
+        raise ConfigError(path, "unitree.simulated_mode_machine", "an integer in [0, 255]", machine)
+    return UnitreeSpec(idl, int(mode_pr), int(motor_mode), tuple(int(i) for i in index),
+                       sec.number("tick_period_s", low=1e-6, high=1.0), int(machine))
 
 
 def _urdf_model(path: Path, model_sec: Section) -> tuple[Path, Path, pin.Model]:
