@@ -75,8 +75,8 @@ def test_waits_for_a_valid_state_then_ramps_gains_and_posture(robot, tasks):
 
 
 def test_watchdog_damps_within_stale_after_and_ramps_back(robot, tasks):
-    runner, transport, sim = make(robot, tasks, ramp_s=0.05, ramp_torque_start=1.0, stale_after_periods=3,
-                                  stop_damping_s=0.0)
+    runner, transport, sim = make(robot, tasks, ramp_s=0.05, ramp_again_s=0.04, ramp_torque_start=1.0,
+                                  stale_after_periods=3, stop_damping_s=0.0)
 
     def stall(r: Runner) -> None:
         if r.tick == 60:
@@ -85,7 +85,7 @@ def test_watchdog_damps_within_stale_after_and_ramps_back(robot, tasks):
     changes = modes(report)
     assert ("control", "damping", 62) in changes      # ticks 60, 61, 62 without a state: the third damps
     assert ("damping", "ramp", 70) in changes          # the first fresh state: the ramp again
-    assert changes[changes.index(("damping", "ramp", 70)) + 1] == ("ramp", "control", 95)
+    assert changes[changes.index(("damping", "ramp", 70)) + 1] == ("ramp", "control", 90)   # ramp_again_s
     sent = transport.sent
     start = 60 - 0     # commands in ticks 0..59 are 60; ticks 60 and 61 resend the last command
     assert report["resent_commands"] == 2
@@ -100,7 +100,8 @@ def test_watchdog_damps_within_stale_after_and_ramps_back(robot, tasks):
 
 
 def test_lost_connection_escalates_and_latches(robot, tasks):
-    runner, transport, _ = make(robot, tasks, ramp_s=0.0, lost_connection_s=0.05, stop_damping_s=0.01)
+    runner, transport, _ = make(robot, tasks, ramp_s=0.0, ramp_again_s=0.0, lost_connection_s=0.05,
+                                stop_damping_s=0.01)
 
     def stall(r: Runner) -> None:
         if r.tick == 10:

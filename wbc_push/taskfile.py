@@ -206,8 +206,8 @@ class StreamConfig:
 
 EXPERIMENT_TABLES: dict[str, tuple[str, ...]] = {
     # the joint-stream runner, `wbc-push run` (wbc_push.bridge.config): deployment, not the controller's tick
-    "runner": ("ramp_s", "ramp_gain_start", "ramp_torque_start", "stale_after_periods", "max_safe_run_s",
-               "lost_connection_s", "stop_damping_s", "max_tilt_rad", "max_joint_velocity_radps",
+    "runner": ("ramp_s", "ramp_again_s", "ramp_gain_start", "ramp_torque_start", "stale_after_periods",
+               "max_safe_run_s", "lost_connection_s", "stop_damping_s", "max_tilt_rad", "max_joint_velocity_radps",
                "max_body_rate_radps"),
     # `wbc-push demo` (wbc_push.analysis.demo)
     "demo": ("dv_mps", "directions_deg", "push_duration_s", "push_body", "video_fps", "video_width", "video_height",

@@ -1,6 +1,7 @@
 """What the runner's ticks cost and how fresh their states were: kept per tick, summarised on exit.
 
-A tick is due at t₀ + k·T. Its compute time runs from its start to the command written; its lateness is how
+A tick is due at t₀ + k·T. Its compute time runs from its start to the command written (the transport's
+read and write and `controller.step`, which is also kept alone); its lateness is how
 long after its due time it started. A tick is a deadline miss when its command is written after its period
 ended (t₀ + (k + 1)·T), and every due tick the loop skipped because it was that late is one too. The state
 age is now − the state's send stamp, at the moment the command computed from it is written (one clock on
@@ -35,6 +36,7 @@ class Accounting:
     lateness_s: list[float] = field(default_factory=list)
     state_age_s: list[float] = field(default_factory=list)
     ticks_without_state: int = 0
+    controller_s: list[float] = field(default_factory=list)   # controller.step alone, per tick it ran
 
     def tick(self, lateness: float, compute: float, missed: bool, state_age: float | None) -> None:
         self.ticks += 1
@@ -57,5 +59,6 @@ class Accounting:
                 "deadline_misses": self.deadline_misses,
                 "deadline_miss_fraction": self.deadline_misses / due if due else 0.0,
                 "ticks_without_fresh_state": self.ticks_without_state,
-                "compute_ms": summary(self.compute_s), "lateness_ms": summary(self.lateness_s),
+                "compute_ms": summary(self.compute_s), "controller_step_ms": summary(self.controller_s),
+                "lateness_ms": summary(self.lateness_s),
                 "state_age_ms": summary(self.state_age_s)}

@@ -14,6 +14,7 @@ class RunnerConfig:
     """See `[runner]` in `wbc_push/tasks/default.toml` for what each number means."""
 
     ramp_s: float
+    ramp_again_s: float
     ramp_gain_start: float
     ramp_torque_start: float
     stale_after_periods: int
@@ -33,6 +34,7 @@ def load_runner_config(tasks: TaskConfig | ControllerConfig) -> RunnerConfig:
         raise ConfigError(sec.file_of("stale_after_periods"), "runner.stale_after_periods", "an integer >= 1", stale)
     config = RunnerConfig(
         ramp_s=sec.number("ramp_s", low=0.0, high=60.0),
+        ramp_again_s=sec.number("ramp_again_s", low=0.0, high=60.0),
         ramp_gain_start=sec.number("ramp_gain_start", low=0.0, high=1.0),
         ramp_torque_start=sec.number("ramp_torque_start", low=0.0, high=1.0),
         stale_after_periods=int(stale),

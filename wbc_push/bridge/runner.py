@@ -9,7 +9,7 @@ transport, steps the controller on it and writes the command. Its mode machine (
                            controller's (`safety.ramp_command`)
     ramp, control -> damping   no fresh state for `stale_after_periods` periods (until then the last command
                            is sent again)
-    damping -> ramp        a fresh valid state: the ramp again, from the posture measured now
+    damping -> ramp        a fresh valid state: the ramp again, from the posture measured now, over `ramp_again_s`
     damping -> escalated   no state for `lost_connection_s`
     ramp, control -> escalated   the controller's safe command for longer than `max_safe_run_s`, or a
                            client-side termination (`safety.termination`: tilt, joint speed, body rate)
@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import logging
 import signal
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
@@ -106,6 +107,7 @@ class Runner:
         self._stop_at = 0.0
         self._ramp_start = 0.0
         self._ramp_q0: np.ndarray | None = None
+        self._ramp_s = config.ramp_s
         self._last_q: np.ndarray | None = None      # the last valid measured posture: what damping holds still
         self._last_fresh: float | None = None       # when the last fresh state arrived
         self._stale_ticks = 0
@@ -184,8 +186,8 @@ class Runner:
         except RejectedSampleError:
             return None
 
-    def _start_ramp(self, now: float, q: np.ndarray, reason: str) -> None:
-        self._ramp_start, self._ramp_q0 = now, q.copy()
+    def _start_ramp(self, now: float, q: np.ndarray, reason: str, duration: float) -> None:
+        self._ramp_start, self._ramp_q0, self._ramp_s = now, q.copy(), duration
         self.counters.ramps += 1
         self._change(now, Mode.RAMP, reason)
 
@@ -218,7 +220,7 @@ class Runner:
         if mode is Mode.WAITING:
             if valid is None:
                 return None            # nothing is sent before the first valid state
-            self._start_ramp(now, valid.q, "first valid state")
+            self._start_ramp(now, valid.q, "first valid state", cfg.ramp_s)
         elif mode is Mode.DAMPING:
             if self._last_fresh is not None and now - self._last_fresh > cfg.lost_connection_s:
                 self._escalate(now, f"lost connection: no state for {cfg.lost_connection_s:g} s")
@@ -227,7 +229,7 @@ class Runner:
             if valid is None:
                 self._send(damping_command(self.robot, self._last_q), -1)
                 return None
-            self._start_ramp(now, valid.q, "fresh state again")
+            self._start_ramp(now, valid.q, "fresh state again", cfg.ramp_again_s)
         elif sample is None:          # ramp or control without a fresh state
             if self._stale_ticks >= cfg.stale_after_periods:
                 self._change(now, Mode.DAMPING, f"no fresh state for {self._stale_ticks} periods")
@@ -241,7 +243,9 @@ class Runner:
     def _control(self, now: float, sample: Sample, valid: RobotState | None) -> float:
         """Ramp or control with a fresh sample: the controller's command, checked, blended in the ramp."""
         cfg = self.config
+        start = time.perf_counter()          # the controller's own cost, on the process's clock
         command = self.controller.step(sample.state)
+        self.accounting.controller_s.append(time.perf_counter() - start)
         reason = termination(valid, cfg) if valid is not None else None
         if command.safe_fallback:
             self._safe_since = now if self._safe_since is None else self._safe_since
@@ -255,11 +259,11 @@ class Runner:
             return sample.stamp
         if self.mode is Mode.RAMP:
             assert self._ramp_q0 is not None
-            alpha = 1.0 if cfg.ramp_s <= 0.0 else (now - self._ramp_start) / cfg.ramp_s
+            alpha = 1.0 if self._ramp_s <= 0.0 else (now - self._ramp_start) / self._ramp_s
             command = ramp_command(self.robot, self._ramp_q0, command, alpha, cfg.ramp_gain_start,
                                    cfg.ramp_torque_start)
             if alpha >= 1.0 - 1e-9:     # (a ramp of whole periods ends on its last tick)
-                self._change(now, Mode.CONTROL, f"ramp of {cfg.ramp_s:g} s done")
+                self._change(now, Mode.CONTROL, f"ramp of {self._ramp_s:g} s done")
                 if self._walk is not None and self._walk_at is None:
                     self._walk_at = now + self._walk[1]
         elif self._walk is not None and self._walk_at is not None and now >= self._walk_at:
@@ -277,7 +281,7 @@ class Runner:
         stats = self.controller.stats
         c = self.counters
         return {
-            "mode": self.mode.value,
+            "mode": self.mode.value, "t0_monotonic_s": self._t0,
             "mode_changes": [change.as_dict() for change in self.changes],
             "accounting": self.accounting.as_dict(),
             "commands_sent": c.commands_sent, "resent_commands": c.resent_commands,

@@ -74,7 +74,8 @@ class RobotReport:
     commands_taken: int = 0
     first_command_t: float | None = None
     timeouts: list[dict] = field(default_factory=list)
-    fell_at: float | None = None
+    fell_at: float | None = None          # simulated time (from the first command)
+    fell_at_wall: float | None = None     # the process's clock, since its start
     state_to_command_s: list[float] = field(default_factory=list)
     state_to_applied_s: list[float] = field(default_factory=list)
     damping_periods: int = 0
@@ -95,6 +96,7 @@ class SimRobot:
         self.report = RobotReport()
         self._published: deque[tuple[int, float]] = deque(maxlen=LATENCY_MEMORY)
         self._stop = False
+        self.t0: float | None = None
         self.start_pelvis = self.sim.pelvis_position()
 
     def request_stop(self) -> None:
@@ -122,7 +124,7 @@ class SimRobot:
         """Run until `request_stop()` (or `duration` seconds after the start); returns `summary()`."""
         clock, period, rep = self.clock, self.period, self.report
         timeout = self.robot.drive.command_timeout
-        t0 = clock.now()
+        self.t0 = t0 = clock.now()
         k = 0
         released: float | None = None      # wall time of the first command (the physics runs from then on)
         last_command_at: float | None = None
@@ -168,7 +170,7 @@ class SimRobot:
                 self.sim.step()
                 self._publish(rep.first_command_t + self.sim.time)
                 if rep.fell_at is None and self.sim.fallen(self.tasks.trial):
-                    rep.fell_at = self.sim.time
+                    rep.fell_at, rep.fell_at_wall = self.sim.time, now - t0
                     log.warning("t=%.3f s: fell (%.3f s after the first command)", now - t0, self.sim.time)
             rep.periods += 1
             k += 1
@@ -179,11 +181,11 @@ class SimRobot:
         pelvis = self.sim.pelvis_position()
         due = rep.periods + rep.skipped_periods
         return {
-            "periods": rep.periods, "skipped_periods": rep.skipped_periods,
+            "t0_monotonic_s": self.t0, "periods": rep.periods, "skipped_periods": rep.skipped_periods,
             "skipped_fraction": rep.skipped_periods / due if due else 0.0,
             "sim_time_s": self.sim.time, "first_command_s": rep.first_command_t,
             "states_published": rep.states_published, "commands_taken": rep.commands_taken,
-            "fell": rep.fell_at is not None, "fell_at_s": rep.fell_at,
+            "fell": rep.fell_at is not None, "fell_at_s": rep.fell_at, "fell_at_wall_s": rep.fell_at_wall,
             "timeouts": rep.timeouts, "damping_periods": rep.damping_periods,
             "pushes": [{"t_s": p.start, "direction_deg": p.direction_deg, "dv_mps": p.dv, "body": p.body,
                         "duration_s": p.duration} for p in self.pushes],
