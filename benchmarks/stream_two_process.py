@@ -52,11 +52,12 @@ def main() -> int:
     p.add_argument("--dv", type=float, default=0.2)
     p.add_argument("--steps", type=int, default=10)
     p.add_argument("--stall", type=float, default=0.5, help="stall: seconds the robot process is frozen")
+    p.add_argument("--priority", type=int, default=None, help="SCHED_FIFO priority for both processes (default: none)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
     folder = Path(tempfile.mkdtemp(prefix=f"stream-{args.scenario}-{args.transport}-"))
     files = {name: folder / name for name in ("robot.json", "robot.log", "run.json", "run.log")}
-    stream = ["--transport", args.transport]
+    stream = ["--transport", args.transport] + ([] if args.priority is None else ["--priority", str(args.priority)])
     if args.scenario == "full":
         d = args.duration
         pushes = [f"{t:g}:{direction}:{args.dv:g}" for t, direction in zip((8, 16, 24, 32), (0, 90, 180, 270),
@@ -98,7 +99,7 @@ def main() -> int:
                 proc.kill()
     robot_report = json.loads(files["robot.json"].read_text())
     run_report = json.loads(files["run.json"].read_text()) if args.scenario != "kill" else None
-    out = {"transport": args.transport, "scenario": args.scenario, "folder": str(folder),
+    out = {"transport": args.transport, "scenario": args.scenario, "priority": args.priority, "folder": str(folder),
            "robot_fell": robot_report["fell"], "robot_fell_at_s": robot_report["fell_at_s"],
            "robot_skipped_fraction": robot_report["skipped_fraction"],
            "state_to_command_ms": robot_report["state_to_command_ms"],

@@ -316,11 +316,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.walk is not None:
         runner.walk(args.walk, args.after)
     install_stop_signals(runner)
+    from wbc_push.bridge.realtime import prepare_process
+
+    policy = prepare_process(args.priority)
     try:
         report = runner.run(args.duration)
     finally:
         link.close()
-    report = {"transport": args.transport, **report}
+    report = {"transport": args.transport, "scheduling": policy, **report}
     _stream_summary("wbc-push run", report, args.json)
     return 0
 
@@ -337,11 +340,14 @@ def cmd_sim_robot(args: argparse.Namespace) -> int:
     sim_robot = SimRobot(robot, tasks, link, tuple(args.push), noise=args.noise, seed=args.seed)
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: sim_robot.request_stop())
+    from wbc_push.bridge.realtime import prepare_process
+
+    policy = prepare_process(args.priority)
     try:
         report = sim_robot.run(args.duration)
     finally:
         link.close()
-    _stream_summary("wbc-push sim-robot", {"transport": args.transport, **report}, args.json)
+    _stream_summary("wbc-push sim-robot", {"transport": args.transport, "scheduling": policy, **report}, args.json)
     return 0
 
 
@@ -355,6 +361,8 @@ def _stream_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller-port", default="47002", metavar="PORT", help="udp: the controller listens here")
     p.add_argument("--domain", default="1", metavar="ID", help="dds: domain id (default 1, the simulator's; robot: 0)")
     p.add_argument("--interface", default="lo", help="dds: network interface (default lo)")
+    p.add_argument("--priority", default=None, metavar="N",
+                   help="run under SCHED_FIFO at priority N (1-99; needs CAP_SYS_NICE); default: the normal scheduler")
     _output(p)
 
 
@@ -660,6 +668,8 @@ def validate_args(args: argparse.Namespace) -> argparse.Namespace:
         c.integer("robot_port", 1, MAX_PORT)
         c.integer("controller_port", 1, MAX_PORT)
         c.integer("domain", 0, MAX_DOMAIN)
+        if args.priority is not None:
+            c.integer("priority", 1, 99)
         if not args.host or not args.interface:
             raise c.fail("--host" if not args.host else "--interface", "a non-empty name", "")
         if command == "run":
