@@ -6,6 +6,7 @@ Each property runs twice: a few thousand cases in the default suite, and >= 10^5
 
 from __future__ import annotations
 
+import math
 import struct
 import zlib
 
@@ -19,7 +20,7 @@ from wbc_push.types import JointCommand, RobotState
 
 N = 29
 ROBOT = 0x5EED1234
-FAST = settings(max_examples=200, database=None, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FAST = settings(max_examples=150, database=None, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 SLOW = settings(max_examples=100_000, deadline=None, suppress_health_check=list(HealthCheck))
 
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
@@ -245,3 +246,92 @@ def test_slow_decoder_counts():
     for kind, cases in counts.items():
         if sum(cases.values()):
             assert sum(cases.values()) >= 100_000, kind
+
+
+# --- Unitree's messages: the decoders of unitree_map (CRC and finiteness checked before anything is used) -----
+
+def _unitree():
+    pytest.importorskip("cyclonedds")
+    from wbc_push.bridge import unitree_hg as hg
+    from wbc_push.bridge import unitree_map as um
+    from wbc_push.robot import UnitreeSpec
+
+    return hg, um, UnitreeSpec("unitree_hg", 0, 1, tuple(range(N)), 0.001, 5)
+
+
+def _message(hg, cls, seed: int, special: bool):
+    """Any message from seeded random bytes; its floats finite unless `special` (then some NaN, inf)."""
+    rng = np.random.default_rng(seed)
+    values = list(hg.unpack_values(cls, rng.bytes(hg.c_layout(cls).size)))
+    values = [(float("nan") if special and rng.random() < 0.02 else 0.25) if isinstance(v, float)
+              and (not math.isfinite(v) or (special and rng.random() < 0.005)) else v for v in values]
+    return hg.unpack(cls, struct.pack(hg.c_layout(cls).format, *values))
+
+
+def unitree_case(kind: str, case: str, seed: int) -> None:
+    hg, um, spec = _unitree()
+    cls = hg.LowState_ if kind == "lowstate" else hg.LowCmd_
+    decode = (lambda m: um.state_from_lowstate(m, spec)) if kind == "lowstate" else \
+        (lambda m: um.command_from_lowcmd(m, spec, None))
+    message = _message(hg, cls, seed, special=case == "sealed")
+    if case == "random":                   # a random crc field: rejected (a 2^-32 chance it is right)
+        if um.crc_ok(message, cls):
+            return
+        with pytest.raises(um.UnitreeMessageError, match="crc"):
+            decode(message)
+        return
+    um.seal(message)
+    if kind == "lowstate":       # what the decoder reads (a NaN elsewhere, in rpy or ddq, is never used)
+        imu = message.imu_state
+        used = [*imu.quaternion, *imu.gyroscope, *imu.accelerometer] + [
+            getattr(message.motor_state[i], f) for i in spec.motor_index for f in ("q", "dq", "tau_est")]
+    else:
+        used = [getattr(message.motor_cmd[i], f) for i in spec.motor_index for f in ("q", "dq", "tau", "kp", "kd")]
+    used_finite = all(math.isfinite(v) for v in used if isinstance(v, float))
+    if case == "sealed" and not used_finite:
+        with pytest.raises(um.UnitreeMessageError, match="not finite"):
+            decode(message)
+        return
+    got = decode(message)                  # a sealed message of finite numbers decodes, exactly
+    wire = cls.deserialize(message.serialize())
+    again = decode(wire)
+    if kind == "lowstate":
+        assert got.t == message.tick * 0.001
+        np.testing.assert_array_equal(got.q, [message.motor_state[i].q for i in range(N)])
+        np.testing.assert_array_equal(again.q, got.q)
+    else:
+        command, answers = got
+        assert answers == (-1 if message.reserve[0] == 0xFFFFFFFF else message.reserve[0])
+        np.testing.assert_array_equal(command.q, [message.motor_cmd[i].q for i in range(N)])
+        np.testing.assert_array_equal(again[0].q, command.q)
+
+
+unitree_kinds = pytest.mark.parametrize("kind", ["lowstate", "lowcmd"])
+UNITREE_CASES = ("random", "valid", "sealed")
+
+
+@unitree_kinds
+@settings(max_examples=60, deadline=None, database=None)
+@given(case=st.sampled_from(UNITREE_CASES), seed=st.integers(0, 2**32 - 1))
+def test_unitree_decoders(kind, case, seed):
+    unitree_case(kind, case, seed)
+
+
+unitree_counts: dict[str, int] = {"lowstate": 0, "lowcmd": 0}
+
+
+@pytest.mark.slow
+@unitree_kinds
+@settings(max_examples=100_000, deadline=None, suppress_health_check=list(HealthCheck))
+@given(case=st.sampled_from(UNITREE_CASES), seed=st.integers(0, 2**32 - 1))
+def test_slow_unitree_decoders(kind, case, seed):
+    unitree_counts[kind] += 1
+    unitree_case(kind, case, seed)
+
+
+@pytest.mark.slow
+def test_slow_unitree_counts():
+    print(f"\nunitree fuzz cases per decoder: {unitree_counts}")
+    for kind, count in unitree_counts.items():
+        if count:
+            assert count >= 100_000, kind

@@ -312,12 +312,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     logging.getLogger("wbc_push.bridge").setLevel(logging.INFO)
     robot, tasks = load_robot(args.robot), load_tasks(args.tasks)
     link = _links(args, robot, "controller")
-    runner = Runner(PushRecoveryController(robot, tasks.controller), link, load_runner_config(tasks))
+    from wbc_push.bridge.realtime import collect_young, prepare_process
+
+    runner = Runner(PushRecoveryController(robot, tasks.controller), link, load_runner_config(tasks),
+                    between_ticks=collect_young)
     if args.walk is not None:
         runner.walk(args.walk, args.after)
     install_stop_signals(runner)
-    from wbc_push.bridge.realtime import prepare_process
-
     policy = prepare_process(args.priority)
     try:
         report = runner.run(args.duration)
@@ -337,11 +338,12 @@ def cmd_sim_robot(args: argparse.Namespace) -> int:
     logging.getLogger("wbc_push.sim.robot_process").setLevel(logging.INFO)
     robot, tasks = load_robot(args.robot), load_tasks(args.tasks)
     link = _links(args, robot, "robot")
-    sim_robot = SimRobot(robot, tasks, link, tuple(args.push), noise=args.noise, seed=args.seed)
+    from wbc_push.bridge.realtime import collect_young, prepare_process
+
+    sim_robot = SimRobot(robot, tasks, link, tuple(args.push), noise=args.noise, seed=args.seed,
+                         between_ticks=collect_young)
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: sim_robot.request_stop())
-    from wbc_push.bridge.realtime import prepare_process
-
     policy = prepare_process(args.priority)
     try:
         report = sim_robot.run(args.duration)

@@ -1,19 +1,33 @@
-"""Making a real-time loop's process fit for one: optional SCHED_FIFO priority, and the garbage collector's
-long-lived objects frozen before the loop starts (a full collection of the controller's objects takes
-milliseconds, more than a 2 ms tick)."""
+"""Making a real-time loop's process fit for one: optional SCHED_FIFO priority, and a garbage collector that
+never pauses inside a tick.
+
+CPython's automatic collector stops the process when it decides to: a full (generation 2) collection of the
+controller's objects measured 47-106 ms in one tick of a walk here, and a 50 ms gap in the stream is an
+interruption to the controller (its stages restart, and a walk under way ends). So `prepare_process` collects
+once and freezes what exists (the long-lived objects of the controller and the world), then turns the
+automatic collector off; `collect_young()` is called by the loop after a tick's command is written, in the
+slack before the next tick: it collects generation 0 when it has grown past its usual threshold, and
+generation 1 every tenth time. Reference counting frees everything that is not in a cycle; cycles that live
+long enough to reach generation 2 are not collected while the loop runs (a slow leak, if any).
+"""
 
 from __future__ import annotations
 
 import gc
 import os
 
+_YOUNG_THRESHOLD = 700          # CPython's default generation-0 threshold
+_MIDDLE_EVERY = 10
+_young = 0
+
 
 def prepare_process(priority: int | None) -> str:
-    """Freeze what the garbage collector tracks now; with `priority` (1-99), run this process under Linux's
+    """Collect, freeze the survivors, turn automatic collection off; with `priority` (1-99), run under Linux's
     SCHED_FIFO at that priority (needs CAP_SYS_NICE; an OSError naming the reason otherwise). Returns the
     scheduling policy now in force, for the report."""
     gc.collect()
     gc.freeze()
+    gc.disable()
     if priority is None:
         return "SCHED_OTHER"
     try:
@@ -22,3 +36,12 @@ def prepare_process(priority: int | None) -> str:
         raise OSError(f"--priority {priority}: SCHED_FIFO refused ({exc}); run without --priority, or with "
                       "CAP_SYS_NICE") from exc
     return f"SCHED_FIFO {priority}"
+
+
+def collect_young() -> None:
+    """The young generations' collection, between ticks (see the module)."""
+    global _young
+    if gc.get_count()[0] < _YOUNG_THRESHOLD:
+        return
+    _young += 1
+    gc.collect(1 if _young % _MIDDLE_EVERY == 0 else 0)

@@ -92,11 +92,12 @@ class Runner:
     """The fixed-rate loop (see the module). `clock` defaults to the process's monotonic clock."""
 
     def __init__(self, controller: PushRecoveryController, transport: Transport, config: RunnerConfig,
-                 clock: Clock | None = None) -> None:
+                 clock: Clock | None = None, between_ticks: Callable[[], None] | None = None) -> None:
         self.controller, self.transport, self.config = controller, transport, config
         self.robot = controller.robot
         self.period = controller.control_period
         self.clock: Clock = clock or MonotonicClock()
+        self.between_ticks = between_ticks     # housekeeping after a tick's command (`realtime.collect_young`)
         self.mode = Mode.WAITING
         self.changes: list[ModeChange] = []
         self.counters = RunnerCounters()
@@ -159,6 +160,8 @@ class Runner:
             end = clock.now()
             self.accounting.tick(start - due, end - start, end > due + period,
                                  None if age is None else end - age)
+            if self.between_ticks is not None:
+                self.between_ticks()
             k += 1
         return self.report()
 

@@ -182,7 +182,9 @@ def cdr_layout(cls: type) -> struct.Struct:
 
 
 def _flatten(value: object, out: list) -> None:
-    if isinstance(value, list | tuple):
+    if isinstance(value, bytes | bytearray):
+        out.extend(value)
+    elif isinstance(value, list | tuple):
         for item in value:
             _flatten(item, out)
     elif hasattr(value, "__dataclass_fields__"):
@@ -252,7 +254,7 @@ def _lowstate_from(v: tuple) -> LowState_:
         motors.append(MotorState_(m[0], m[1], m[2], m[3], m[4], [m[5], m[6]], m[7], [m[8], m[9]], m[10],
                                   list(m[11:15])))
     end = 19 + 15 * MOTORS
-    return LowState_(list(v[0:2]), v[2], v[3], v[4], imu, motors, list(v[end: end + 40]),
+    return LowState_(list(v[0:2]), v[2], v[3], v[4], imu, motors, bytes(v[end: end + 40]),
                      list(v[end + 40: end + 44]), v[end + 44])
 
 
@@ -305,7 +307,8 @@ def _build_field(annotation: object, values: typing.Iterator) -> object:
     arr = _element(annotation)
     if arr is not None:
         sub, n = arr
-        return [_build_field(sub, values) for _ in range(n)]
+        items = [_build_field(sub, values) for _ in range(n)]
+        return bytes(items) if sub is uint8 else items      # cyclonedds holds a uint8 array as bytes
     return _build(annotation, values)
 
 

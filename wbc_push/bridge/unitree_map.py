@@ -72,7 +72,7 @@ def lowstate(state: RobotState, unitree: UnitreeSpec, tick: int, mode_machine: i
                                       float(state.tau[i]), [0, 0], 0.0, [0, 0], 0, [0, 0, 0, 0]))
     imu = IMUState_([float(v) for v in state.imu_quat], [float(v) for v in state.imu_gyro],
                     [float(v) for v in state.imu_acc], _rpy(state.imu_quat), 0)
-    message = LowState_([0, 0], unitree.mode_pr, mode_machine, tick & 0xFFFFFFFF, imu, motors, [0] * 40,
+    message = LowState_([0, 0], unitree.mode_pr, mode_machine, tick & 0xFFFFFFFF, imu, motors, bytes(40),
                         [0, 0, 0, 0], 0)
     return seal(message)  # type: ignore[return-value]
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -85,7 +86,8 @@ class SimRobot:
     """The robot process's loop (see the module)."""
 
     def __init__(self, robot: RobotSpec, tasks: TaskConfig, link: RobotLink, pushes: tuple[ScheduledPush, ...] = (),
-                 noise: bool = False, seed: int = 0, clock: Clock | None = None) -> None:
+                 noise: bool = False, seed: int = 0, clock: Clock | None = None,
+                 between_ticks: Callable[[], None] | None = None) -> None:
         self.robot, self.tasks, self.link = robot, tasks, link
         self.clock: Clock = clock or MonotonicClock()
         self.sim = Simulation(robot, tasks.sim, seed=seed, noise=noise)
@@ -93,6 +95,7 @@ class SimRobot:
         self.pushes = pushes
         for push in pushes:
             self.sim.add_push(push.spec(robot.total_mass))
+        self.between_ticks = between_ticks
         self.report = RobotReport()
         self._published: deque[tuple[int, float]] = deque(maxlen=LATENCY_MEMORY)
         self._stop = False
@@ -173,6 +176,8 @@ class SimRobot:
                     rep.fell_at, rep.fell_at_wall = self.sim.time, now - t0
                     log.warning("t=%.3f s: fell (%.3f s after the first command)", now - t0, self.sim.time)
             rep.periods += 1
+            if self.between_ticks is not None:
+                self.between_ticks()
             k += 1
         return self.summary()
 
