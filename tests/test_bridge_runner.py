@@ -42,7 +42,7 @@ def modes(report: dict) -> list[tuple[str, str, int]]:
 
 def test_runner_table_is_validated(tmp_path, tasks):
     config = load_runner_config(tasks)
-    assert isinstance(config, RunnerConfig) and config.ramp_s == 2.0 and config.stale_after_periods == 3
+    assert isinstance(config, RunnerConfig) and config.ramp_s == 2.0 and config.stale_after_periods == 2
     bad = tmp_path / "bad.toml"
     bad.write_text('extends = "default"\n[runner]\nramp_seconds = 2.0\n')
     with pytest.raises(ConfigError) as err:

@@ -95,3 +95,18 @@ def test_a_restarted_sender_is_followed(robot, links):
     sample = controller.receive()
     raw.close()
     assert sample is not None and sample.sequence == 0 and controller.filter.sessions == 2
+
+
+def test_cli_checks_stream_arguments():
+    from wbc_push.cli import UsageError, parse_args
+
+    for argv, option in ((["run", "--transport", "tcp"], "--transport"), (["run", "--walk", "0"], "--walk"),
+                         (["run", "--after", "-1"], "--after"), (["sim-robot", "--push", "1:2"], "--push"),
+                         (["sim-robot", "--push", "1:0:-0.2"], "--push"), (["run", "--priority", "100"], "--priority"),
+                         (["run", "--robot-port", "70000"], "--robot-port"), (["run", "--domain", "300"], "--domain")):
+        with pytest.raises(UsageError) as err:
+            parse_args(argv)
+        assert err.value.argument == option, argv
+    args = parse_args(["sim-robot", "--push", "8:90:0.2", "--push", "16:180:0.3", "--push-duration", "0.05"])
+    assert [(p.start, p.direction_deg, p.dv, p.duration) for p in args.push] == [(8, 90, 0.2, 0.05),
+                                                                                  (16, 180, 0.3, 0.05)]
