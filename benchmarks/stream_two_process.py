@@ -53,6 +53,7 @@ def main() -> int:
     p.add_argument("--steps", type=int, default=10)
     p.add_argument("--stall", type=float, default=0.5, help="stall: seconds the robot process is frozen")
     p.add_argument("--priority", type=int, default=None, help="SCHED_FIFO priority for both processes (default: none)")
+    p.add_argument("--pin", action="store_true", help="the robot process on CPU 0, the controller on CPU 1")
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
     folder = Path(tempfile.mkdtemp(prefix=f"stream-{args.scenario}-{args.transport}-"))
@@ -67,6 +68,9 @@ def main() -> int:
     else:
         robot_args = ["sim-robot", *stream, "--duration", "40"]
         run_args = ["run", *stream, "--duration", "25"]
+    if args.pin:
+        robot_args += ["--cpu", "0"]
+        run_args += ["--cpu", "1"]
     robot = start(robot_args, files["robot.json"], files["robot.log"])
     time.sleep(1.5)
     run = start(run_args, files["run.json"], files["run.log"])
@@ -99,7 +103,8 @@ def main() -> int:
                 proc.kill()
     robot_report = json.loads(files["robot.json"].read_text())
     run_report = json.loads(files["run.json"].read_text()) if args.scenario != "kill" else None
-    out = {"transport": args.transport, "scenario": args.scenario, "priority": args.priority, "folder": str(folder),
+    out = {"transport": args.transport, "scenario": args.scenario, "priority": args.priority, "pinned": args.pin,
+           "folder": str(folder),
            "robot_fell": robot_report["fell"], "robot_fell_at_s": robot_report["fell_at_s"],
            "robot_skipped_fraction": robot_report["skipped_fraction"],
            "state_to_command_ms": robot_report["state_to_command_ms"],

@@ -306,20 +306,21 @@ def _stream_summary(title: str, payload: dict, as_json: bool) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     """The controller on a joint stream: the runner until SIGINT / SIGTERM (or --duration), then exit 0."""
     from wbc_push.bridge.config import load_runner_config
+    from wbc_push.bridge.realtime import collect_young, quiet_gc, set_priority
     from wbc_push.bridge.runner import Runner, install_stop_signals
     from wbc_push.controller import PushRecoveryController
 
     logging.getLogger("wbc_push.bridge").setLevel(logging.INFO)
     robot, tasks = load_robot(args.robot), load_tasks(args.tasks)
+    policy = set_priority(args.priority, args.cpu)     # before the transport: its threads inherit the policy
     link = _links(args, robot, "controller")
-    from wbc_push.bridge.realtime import collect_young, prepare_process
 
     runner = Runner(PushRecoveryController(robot, tasks.controller), link, load_runner_config(tasks),
                     between_ticks=collect_young)
     if args.walk is not None:
         runner.walk(args.walk, args.after)
     install_stop_signals(runner)
-    policy = prepare_process(args.priority)
+    quiet_gc()
     try:
         report = runner.run(args.duration)
     finally:
@@ -333,18 +334,19 @@ def cmd_sim_robot(args: argparse.Namespace) -> int:
     """Our MuJoCo world as a robot on a joint stream, in real time, until SIGINT / SIGTERM or --duration."""
     import signal
 
+    from wbc_push.bridge.realtime import collect_young, quiet_gc, set_priority
     from wbc_push.sim.robot_process import SimRobot
 
     logging.getLogger("wbc_push.sim.robot_process").setLevel(logging.INFO)
     robot, tasks = load_robot(args.robot), load_tasks(args.tasks)
+    policy = set_priority(args.priority, args.cpu)
     link = _links(args, robot, "robot")
-    from wbc_push.bridge.realtime import collect_young, prepare_process
 
     sim_robot = SimRobot(robot, tasks, link, tuple(args.push), noise=args.noise, seed=args.seed,
                          between_ticks=collect_young)
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: sim_robot.request_stop())
-    policy = prepare_process(args.priority)
+    quiet_gc()
     try:
         report = sim_robot.run(args.duration)
     finally:
@@ -365,6 +367,8 @@ def _stream_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--interface", default="lo", help="dds: network interface (default lo)")
     p.add_argument("--priority", default=None, metavar="N",
                    help="run under SCHED_FIFO at priority N (1-99; needs CAP_SYS_NICE); default: the normal scheduler")
+    p.add_argument("--cpu", default=None, metavar="N",
+                   help="run on CPU N only (with --priority: one real-time loop per CPU, see docs/stream.md)")
     _output(p)
 
 
@@ -672,6 +676,8 @@ def validate_args(args: argparse.Namespace) -> argparse.Namespace:
         c.integer("domain", 0, MAX_DOMAIN)
         if args.priority is not None:
             c.integer("priority", 1, 99)
+        if args.cpu is not None:
+            c.integer("cpu", 0, max(os.cpu_count() or 1, 1) - 1)
         if not args.host or not args.interface:
             raise c.fail("--host" if not args.host else "--interface", "a non-empty name", "")
         if command == "run":

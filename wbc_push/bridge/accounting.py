@@ -37,6 +37,7 @@ class Accounting:
     state_age_s: list[float] = field(default_factory=list)
     ticks_without_state: int = 0
     controller_s: list[float] = field(default_factory=list)   # controller.step alone, per tick it ran
+    housekeeping_s: list[float] = field(default_factory=list)  # after the command, before the next tick (gc)
 
     def tick(self, lateness: float, compute: float, missed: bool, state_age: float | None) -> None:
         self.ticks += 1
@@ -60,5 +61,6 @@ class Accounting:
                 "deadline_miss_fraction": self.deadline_misses / due if due else 0.0,
                 "ticks_without_fresh_state": self.ticks_without_state,
                 "compute_ms": summary(self.compute_s), "controller_step_ms": summary(self.controller_s),
+                "housekeeping_ms": summary(self.housekeeping_s),
                 "lateness_ms": summary(self.lateness_s),
                 "state_age_ms": summary(self.state_age_s)}

@@ -3,7 +3,7 @@ never pauses inside a tick.
 
 CPython's automatic collector stops the process when it decides to: a full (generation 2) collection of the
 controller's objects measured 47-106 ms in one tick of a walk here, and a 50 ms gap in the stream is an
-interruption to the controller (its stages restart, and a walk under way ends). So `prepare_process` collects
+interruption to the controller (its stages restart, and a walk under way ends). So `quiet_gc` collects
 once and freezes what exists (the long-lived objects of the controller and the world), then turns the
 automatic collector off; `collect_young()` is called by the loop after a tick's command is written, in the
 slack before the next tick: it collects generation 0 when it has grown past its usual threshold, and
@@ -21,21 +21,38 @@ _MIDDLE_EVERY = 10
 _young = 0
 
 
-def prepare_process(priority: int | None) -> str:
-    """Collect, freeze the survivors, turn automatic collection off; with `priority` (1-99), run under Linux's
-    SCHED_FIFO at that priority (needs CAP_SYS_NICE; an OSError naming the reason otherwise). Returns the
-    scheduling policy now in force, for the report."""
+def quiet_gc() -> None:
+    """Collect, freeze the survivors, turn automatic collection off (see the module): call it right before
+    the loop, once everything long-lived exists."""
     gc.collect()
     gc.freeze()
     gc.disable()
+
+
+def set_priority(priority: int | None, cpu: int | None = None) -> str:
+    """With `priority` (1-99), run this thread under Linux's SCHED_FIFO at that priority (needs CAP_SYS_NICE;
+    an OSError naming the reason otherwise); with `cpu`, on that CPU only. Threads started after inherit both,
+    so call it before a transport starts its own (Cyclone DDS's receive threads). Returns the policy now in
+    force, for the report.
+
+    Two SCHED_FIFO loops on one CPU can pass the kernel's real-time budget (sched_rt_runtime_us, 95 % of each
+    second): the kernel then stops them for the rest of the second ("sched: RT throttling activated"), 50 ms
+    here, a stream interruption. Pinning each loop to its own CPU keeps each CPU's real-time share lower."""
+    where = ""
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(0, {cpu})
+        except (OSError, ValueError) as exc:
+            raise OSError(f"--cpu {cpu}: {exc}") from exc
+        where = f" on CPU {cpu}"
     if priority is None:
-        return "SCHED_OTHER"
+        return "SCHED_OTHER" + where
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (OSError, AttributeError) as exc:
         raise OSError(f"--priority {priority}: SCHED_FIFO refused ({exc}); run without --priority, or with "
                       "CAP_SYS_NICE") from exc
-    return f"SCHED_FIFO {priority}"
+    return f"SCHED_FIFO {priority}{where}"
 
 
 def collect_young() -> None:

@@ -148,6 +148,9 @@ class Runner:
             start = clock.now()
             late_ticks = int((start - due) // period)
             if late_ticks > 0:               # woke more than a period late: those ticks are gone
+                if late_ticks > 2 and self.accounting.skipped_ticks < 200:
+                    log.warning("t=%.3f s tick %d: woke %.1f ms late, %d ticks skipped", start - t0, k,
+                                (start - due) * 1e3, late_ticks)
                 self.accounting.skip(late_ticks)
                 k += late_ticks
                 due = t0 + k * period
@@ -162,6 +165,7 @@ class Runner:
                                  None if age is None else end - age)
             if self.between_ticks is not None:
                 self.between_ticks()
+                self.accounting.housekeeping_s.append(clock.now() - end)
             k += 1
         return self.report()
 
