@@ -25,6 +25,7 @@ def test_the_readme_api_example_runs(tmp_path):
 
 def test_the_controller_side_imports_no_simulator():
     code = ("import sys\nimport wbc_push, wbc_push.controller, wbc_push.locomotion, wbc_push.variants\n"
+            "import wbc_push.bridge.runner, wbc_push.bridge.inprocess, wbc_push.bridge.udp, wbc_push.bridge.dds\n"
             "loaded = [m for m in sys.modules if m.split('.')[0] == 'mujoco' or m.startswith('wbc_push.sim')]\n"
             "print(loaded)\nsys.exit(1 if loaded else 0)\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
