@@ -18,7 +18,7 @@ from wbc_push.config import shipped_names
 from wbc_push.extras import MissingExtraError, missing_extra
 
 REPO = Path(__file__).resolve().parent.parent
-EXTRA_MODULES = ("matplotlib", "imageio", "placo", "distributed")
+EXTRA_MODULES = ("matplotlib", "imageio", "placo", "distributed", "cyclonedds")
 
 # Run first in a child interpreter: every import of an extra's module fails as it does where the extra is
 # not installed.
@@ -85,6 +85,14 @@ print(json.dumps(out))
     assert not (tmp_path / "o").exists()         # nothing ran before the error
 
 
+def test_the_dds_transport_without_cyclonedds_says_which_extra(tmp_path):
+    code = ("from wbc_push.cli import main\n"
+            "raise SystemExit(main(['run', '--transport', 'dds', '--duration', '1']))\n")
+    result = _python_without_extras(code, tmp_path)
+    assert result.returncode == 2, result.stderr
+    assert "pip install 'wbc_push[dds]'" in result.stderr and "Traceback" not in result.stderr
+
+
 def test_the_tick_benchmark_without_placo_says_which_extra(tmp_path):
     code = ("import runpy; sys.argv = ['tick.py']\n"
             f"runpy.run_path({str(REPO / 'benchmarks' / 'tick.py')!r}, run_name='__main__')")
@@ -121,7 +129,7 @@ def test_the_wheel_ships_the_robot_and_task_files_and_no_extra_in_its_core(tmp_p
     assert any(r.startswith("mujoco") for r in core) and any(r.startswith("pin") for r in core)
     assert not [r for r in core if r.split("=")[0].split(">")[0].split("<")[0].strip() in EXTRA_MODULES]
     extras = {line.split(":", 1)[1].strip() for line in metadata.splitlines() if line.startswith("Provides-Extra:")}
-    assert {"plots", "bench", "distributed", "dev"} <= extras
+    assert {"plots", "bench", "distributed", "dds", "dev"} <= extras
 
 
 @pytest.mark.slow

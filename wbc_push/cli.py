@@ -29,7 +29,7 @@ from pathlib import Path
 
 from wbc_push.config import ConfigError, resolve_data_file, shipped_names
 from wbc_push.envelope import EXECUTORS
-from wbc_push.extras import MissingExtraError
+from wbc_push.extras import MissingExtraError, missing_extra
 from wbc_push.output import json_text
 from wbc_push.robot import RobotSpec, load_robot
 from wbc_push.sim.trial import GAITS, PushRequest, TrialResult, TrialSpec, run_trial
@@ -288,8 +288,10 @@ def _links(args: argparse.Namespace, robot: RobotSpec, side: str):
             (args.robot_port, args.controller_port)
         cls = UdpControllerLink if side == "controller" else UdpRobotLink
         return cls(robot, listen=(args.host, here), peer=(args.host, there))
-    from wbc_push.bridge.dds import DdsControllerLink, DdsRobotLink
-
+    try:
+        from wbc_push.bridge.dds import DdsControllerLink, DdsRobotLink
+    except ModuleNotFoundError as exc:          # the dds extra (cyclonedds) is not installed
+        raise missing_extra(exc, "--transport dds") from exc
     cls = DdsControllerLink if side == "controller" else DdsRobotLink
     return cls(robot, domain=args.domain, interface=args.interface)
 
