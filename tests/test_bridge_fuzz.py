@@ -265,7 +265,7 @@ def _message(hg, cls, seed: int, special: bool):
     values = list(hg.unpack_values(cls, rng.bytes(hg.c_layout(cls).size)))
     values = [(float("nan") if special and rng.random() < 0.02 else 0.25) if isinstance(v, float)
               and (not math.isfinite(v) or (special and rng.random() < 0.005)) else v for v in values]
-    return hg.unpack(cls, struct.pack(hg.c_layout(cls).format, *values))
+    return hg.from_values(cls, values)
 
 
 def unitree_case(kind: str, case: str, seed: int) -> None:

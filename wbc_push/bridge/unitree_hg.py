@@ -259,6 +259,17 @@ def _lowstate_from(v: tuple) -> LowState_:
 
 
 _FROM_VALUES = {LowCmd_: _lowcmd_from, LowState_: _lowstate_from}
+
+
+def values_of(message: LowCmd_ | LowState_, cls: type | None = None) -> list:
+    """The flat field values of a `LowCmd_` / `LowState_` (hand-written field lists; `flat_values` is the
+    generic, slower form, and the tests check they agree)."""
+    return _FAST_VALUES[type(message) if cls is None else cls](message)
+
+
+def from_values(cls: type, values: typing.Sequence) -> LowCmd_ | LowState_:
+    """A `LowCmd_` / `LowState_` from its flat field values (`unpack` is the generic, slower form)."""
+    return _FROM_VALUES[cls](tuple(values))
 _XCDR1_LE = bytes((0, 1, 0, 0))
 
 
