@@ -10,9 +10,12 @@ Scenarios (each prints the figures it measured, and with --json one JSON object)
   kill   the controller is killed (SIGKILL) while the robot stands; figure: how long after the kill the robot
          process went to damping (its drive timeout is the robot file's drive.command_timeout_s)
 
-    python benchmarks/stream_two_process.py --transport udp --scenario full --duration 60
-    python benchmarks/stream_two_process.py --transport dds --scenario stall
-    python benchmarks/stream_two_process.py --transport udp --scenario kill
+    python benchmarks/stream_two_process.py --transport udp --scenario full --duration 60 --priority 20 [--pin]
+    python benchmarks/stream_two_process.py --transport dds --scenario stall --priority 20
+    python benchmarks/stream_two_process.py --transport udp --scenario kill --priority 20
+
+--priority N runs both processes under SCHED_FIFO N; --pin puts the robot on CPU 0 and the controller on CPU 1.
+The two processes' own reports (JSON) and logs stay in the folder printed as "folder".
 """
 
 from __future__ import annotations
