@@ -47,7 +47,8 @@ def test_forked_finishes_match_fresh_trials_and_leave_the_run_where_it_was(g1, s
                           stop_when_decided=True)
         assert (forked.recovered, forked.fell, forked.ticks) == (fresh.recovered, fresh.fell, fresh.ticks)
         assert forked.final_com_speed_mps == pytest.approx(fresh.final_com_speed_mps, rel=1e-6, abs=1e-9)
-        assert forked.metrics["bound_dv1_mps"] == pytest.approx(fresh.metrics["bound_dv1_mps"])
+        # (the bound is bisected to 1e-3 m/s: a rounding-level difference of state can end it a step apart)
+        assert forked.metrics["bound_dv1_mps"] == pytest.approx(fresh.metrics["bound_dv1_mps"], abs=2e-3)
         assert run.ticks == ticks and run.bound is None   # the parent did not move
     assert forked.fell and not forked.recovered
     run.finish()   # past its push start, the run has nothing left to share
