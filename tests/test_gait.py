@@ -86,9 +86,21 @@ def test_a_walk_to_a_goal_ends_with_the_cog_there_in_steps_no_longer_than_the_ga
         feet[step.side] = step.position
 
 
-def test_a_walk_to_a_goal_it_stands_at_takes_no_step():
+def test_a_walk_to_a_goal_it_stands_at_takes_no_step_and_one_beside_it_side_steps_onto_its_line():
     left, right = np.array([0.30, 0.1185]), np.array([0.30, -0.1185])
-    assert steps_to_goal(left, right, np.array([0.32, 0.0]), PARAMS, "left")[0] == 0
+    assert steps_to_goal(left, right, np.array([0.32, 0.0]), PARAMS, "left", tolerance=0.05)[0] == 0
+    assert steps_to_goal(left, right, np.array([0.32, 0.04]), PARAMS, "left", tolerance=0.05)[0] == 0
+    goal = np.array([0.30, -0.18])                     # 0.18 m to the right: side steps of no length
+    n, length, centre = steps_to_goal(left, right, goal, PARAMS, "right", tolerance=0.05)
+    assert n >= 2 and length == 0.0
+    steps = plan_footsteps(left, right, n, dataclasses.replace(PARAMS, step_length=length), "right",
+                           centre_line=centre)
+    np.testing.assert_allclose(0.5 * (steps[-1].position + steps[-2].position), goal, atol=1e-9)
+    feet = {"left": left, "right": right}
+    for step in steps:                                 # each moves the line by at most half a step width
+        width = abs(step.position[1] - feet[other_foot(step.side)][1])
+        assert abs(width - PARAMS.step_width) <= 0.5 * PARAMS.step_width + 1e-9
+        feet[step.side] = step.position
 
 
 @pytest.mark.parametrize("support", ["left", "right"])

@@ -1,6 +1,6 @@
 """Locomotion: every walking and stepping decision of the controller, as one explicit mode machine.
 
-    STAND ──walk request──> WALK ──pattern ends──> STAND
+    STAND ──walk request──> WALK ──pattern ends──> STAND (or, off the walk's goal, WALK on to it once)
     WALK ──push the pattern's footstep does not catch──> CAPTURE_STEP (the rest of the walk is kept)
     STAND / SETTLE / RESUME ──capture point outside the support──> CAPTURE_STEP
     STAND / SETTLE / RESUME ──long or wide stance after a capture step──> FAR_FOOT_STEP
@@ -155,13 +155,14 @@ class Locomotion:
         self._steps_before_walk = 0
         self._walk_goal: np.ndarray | None = None   # where the asked-for walk brings the COG to rest (world x, y)
         self._resuming = False                      # the walk to start is the rest of an interrupted one
+        self._goal_corrected = False                # this walk has stepped on to its goal once already
 
     def walk(self, n_steps: int) -> None:
         """Walk `n_steps` steps forward (along the heading) with the task file's gait, then stop."""
         if n_steps < 1:
             raise ValueError(f"need at least one step, got {n_steps}")
         self.walk_request = n_steps
-        self._resuming = False
+        self._resuming, self._goal_corrected = False, False
 
     @property
     def walking(self) -> bool:
@@ -228,7 +229,8 @@ class Locomotion:
         if self._resuming and self._walk_goal is not None:
             # the rest of an interrupted walk goes to its goal from wherever the feet are now
             n_steps, length, centre_line = steps_to_goal(centres["left"], centres["right"], self._walk_goal,
-                                                         params, trailing, self._heading[:2, :2])
+                                                         params, trailing, self._heading[:2, :2],
+                                                         g.goal_tolerance)
             params = dataclasses.replace(params, step_length=length)
             if n_steps == 0:
                 self.walk_request, self._resuming = None, False
@@ -272,7 +274,19 @@ class Locomotion:
         if ref.finished:
             self.gait = None
             self.mode = Mode.STAND
+            self._step_on_to_goal(est)
         return ref.zmp_rate, ref.zmp
+
+    def _step_on_to_goal(self, est: EstimatedState) -> None:
+        """A walk just ended with the feet's middle more than `goal_tolerance_m` from the walk's goal (a side
+        push's adjustment moved the rest of the walk sideways): it steps on to the goal, once per walk."""
+        if self._walk_goal is None or self._goal_corrected:
+            return
+        soles = self._steps.sole_centres({f: est.terms.contacts[self._sole_frames[f]].translation
+                                          for f in self.feet})
+        middle = 0.5 * (soles["left"] + soles["right"])
+        if float(np.linalg.norm(middle - self._walk_goal)) > self.gait_config.goal_tolerance:
+            self.walk_request, self._resuming, self._goal_corrected = 1, True, True
 
     def _correct_landing(self, est: EstimatedState, foot: str, planned: np.ndarray) -> None:
         """A walking swing has just ended: a foot that landed more than `landing_tolerance_m` off its planned

@@ -155,6 +155,7 @@ class GaitConfig:
     final_hold: float             # the last part of the final double support, the ZMP held at the stance centre
     landing_tolerance: float      # a walking foot that lands farther than this from its plan moves the rest of the walk
     side_by_side_tolerance: float # feet closer than this along the heading are side by side: the left one steps first
+    goal_tolerance: float         # a walk that ends farther than this from its goal steps on to it, once
 
 
 @dataclass(frozen=True)
@@ -457,6 +458,7 @@ def _gait(root: Section) -> GaitConfig:
         final_hold=gs.number("final_hold_s", low=0.0, high=20.0),
         landing_tolerance=gs.number("landing_tolerance_m", low=0.0, high=1.0),
         side_by_side_tolerance=gs.number("side_by_side_tolerance_m", low=0.0, high=0.5),
+        goal_tolerance=gs.number("goal_tolerance_m", low=0.0, high=1.0),
     )
     if not gait.final_hold < gait.final_double_support:
         raise ConfigError(gs.file_of("final_hold_s"), "gait.final_hold_s",
