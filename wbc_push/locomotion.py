@@ -232,9 +232,9 @@ class Locomotion:
                                                          params, trailing, self._heading[:2, :2],
                                                          g.goal_tolerance)
             params = dataclasses.replace(params, step_length=length)
-            if n_steps == 0:
+            if n_steps == 0:       # at the goal already: stand (settling after a capture step's landing)
                 self.walk_request, self._resuming = None, False
-                self.mode = Mode.SETTLE
+                self.mode = Mode.SETTLE if self._landed is not None else Mode.STAND
                 return
         steps = plan_footsteps(centres["left"], centres["right"], n_steps, params, first=trailing,
                                heading=self._heading[:2, :2], centre_line=centre_line)
