@@ -376,6 +376,26 @@ def test_a_push_while_walking_steps_resumes_after_the_landing_and_walks_on_once_
         landed[step.side] = step.position
 
 
+def test_a_walk_that_ends_off_its_goal_side_steps_on_to_it_once(make, tasks):
+    """The walk's goal is 0.12 m to the left of where its pattern ends (as a side push's step adjustment leaves
+    it): when the pattern ends the robot side steps onto the goal's line, then stands; a second end off the
+    goal starts nothing more."""
+    robot, locomotion = make()
+    k, _ = _walk_to(robot, locomotion, 2, 0.1)
+    goal = locomotion._walk_goal + robot.heading[:2, :2] @ np.array([0.0, 0.12])
+    locomotion._walk_goal = goal.copy()
+    outputs = _run(robot, locomotion, k, 20000, cog=True, until=lambda t, o: o.mode is Mode.STAND)
+    assert outputs[-1][1].mode is Mode.STAND and locomotion.walking          # ... with the side steps asked for
+    outputs = _run(robot, locomotion, k + len(outputs), 20000, cog=True,
+                   until=lambda t, o: o.mode is Mode.STAND and not locomotion.walking)
+    steps = [o for _, o in outputs if o.swing is not None]
+    assert steps and outputs[-1][1].mode is Mode.STAND and not locomotion.walking
+    middle = 0.5 * (robot.sole_centre("left") + robot.sole_centre("right"))
+    assert float(np.linalg.norm(middle - goal)) <= tasks.gait.goal_tolerance
+    locomotion._walk_goal = goal + np.array([0.0, 0.3])                     # off again: once per walk
+    assert all(o.mode is Mode.STAND for _, o in _run(robot, locomotion, k + 40000, 200, cog=True))
+
+
 def test_a_capture_step_at_heading_60_is_the_one_at_heading_0_turned_about_the_stance_foot(make, tasks):
     steps = {}
     for heading in (0.0, 60.0):
