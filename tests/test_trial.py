@@ -96,7 +96,7 @@ def test_a_walking_trial_past_its_capture_step_budget_is_decided_at_once(g1, sho
     run.run_until_push()
     run.tick()                                   # the push begins: the capture steps so far are counted
     steps = run.controller.locomotion.capture_steps
-    steps.extend([None] * TrialRun.MAX_RECOVERY_STEPS)
+    steps.extend([None] * short_window.trial.max_capture_steps)
     run.tick()
     assert run.verdict is None and not run.done  # at the budget: still open
     steps.append(None)

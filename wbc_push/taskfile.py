@@ -92,6 +92,7 @@ class TrialConfig:
     rest_velocity: float
     walk_rest: float
     bound_steps: int
+    max_capture_steps: int        # walking: more capture steps than this since the push, and it is not recovered
     fall_height_fraction: float
     fall_max_roll: float
     fall_max_pitch: float
@@ -538,7 +539,8 @@ def _trial_settings(root: Section) -> dict[str, float | int]:
     t = root.section("trial")
     return dict(settle=t.number("settle_s", low=0.0), recovery_window=t.number("recovery_window_s", low=0.0),
                 rest_velocity=t.number("rest_velocity_mps", low=0.0), walk_rest=t.number("walk_rest_s", low=0.0),
-                bound_steps=int(t.number("bound_steps", low=1, high=20)))
+                bound_steps=int(t.number("bound_steps", low=1, high=20)),
+                max_capture_steps=int(t.number("max_capture_steps", low=0, high=50)))
 
 
 def _fall_settings(root: Section) -> dict[str, float]:

@@ -281,13 +281,11 @@ class TrialRun:
     Recovered (DESIGN, "Trials and benchmarks"): not fallen, and, standing, back at rest when the recovery
     window after the push ends; walking, at the walk's goal once the walk is over (the robot stands, no walk
     to resume), after the window: its COG within one step length of where the unpushed walk ends
-    (`walk_goal`), with at most `MAX_RECOVERY_STEPS` capture steps since the push. A trial that runs past its
+    (`walk_goal`), with at most `[trial] max_capture_steps` capture steps since the push. A trial that runs past its
     verdict must also stay up to its end; one given a `duration` that ends sooner is judged at its end. A
     walking trial that has taken more capture steps than that since the push is decided then: not recovered.
     With `stop_when_decided` the trial ends at the verdict. Without a push: not fallen, at rest at the end.
     """
-
-    MAX_RECOVERY_STEPS = 3
 
     def __init__(self, spec: TrialSpec, robot: RobotSpec | None = None, tasks: TaskConfig | None = None,
                  keep_log: bool = False, on_tick: Callable[[Simulation], None] | None = None,
@@ -329,7 +327,7 @@ class TrialRun:
                          + spec.steps * g.double_support + g.final_double_support)
             st = tasks.stepping
             # a push interrupts the walk: capture steps, a rest, then the rest of the walk as a new pattern
-            interruption = (self.MAX_RECOVERY_STEPS * (st.step_time + st.cooldown) + st.rest_time + g.initial_hold
+            interruption = (tasks.trial.max_capture_steps * (st.step_time + st.cooldown) + st.rest_time + g.initial_hold
                             + g.initial_double_support + g.final_double_support + tasks.trial.walk_rest
                             ) if spec.push is not None else 0.0
             duration = max(duration, tasks.trial.settle + walk_time + tasks.trial.walk_rest + interruption)
@@ -394,7 +392,7 @@ class TrialRun:
         if not self.walking:
             return at_rest
         error = self.goal_error()
-        return (self._capture_steps_since_push() <= self.MAX_RECOVERY_STEPS and error is not None
+        return (self._capture_steps_since_push() <= self.tasks.trial.max_capture_steps and error is not None
                 and error <= self.tasks.gait.step_length)
 
     def tick(self) -> None:
@@ -431,7 +429,7 @@ class TrialRun:
             if self.fell:
                 self.verdict = False
             elif (self.walking and self._capture_steps_before_push is not None
-                  and self._capture_steps_since_push() > self.MAX_RECOVERY_STEPS):
+                  and self._capture_steps_since_push() > self.tasks.trial.max_capture_steps):
                 self.verdict = False     # already decided: the window's verdict can only say the same
             elif sim.time >= self.window_end - 1e-9 and (not self.walking or self._walk_over()):
                 self.verdict = self._judge()
