@@ -172,7 +172,8 @@ def plan_footsteps(left: np.ndarray, right: np.ndarray, n_steps: int, params: Ga
 
 
 def steps_to_goal(left: np.ndarray, right: np.ndarray, goal: np.ndarray, params: GaitParameters, first: str,
-                  heading: np.ndarray | None = None, tolerance: float = math.inf) -> tuple[int, float, float]:
+                  heading: np.ndarray | None = None, tolerance: float = math.inf,
+                  max_shift: float = math.inf) -> tuple[int, float, float]:
     """How to walk from the feet's sole centres `left`, `right` (world x, y), `first` foot first, to `goal`
     (where the COG is to come to rest between the feet): (n steps, their length, the centre line's lateral
     position), in the heading frame (`heading`: the 2x2 rotation from it to the world).
@@ -180,8 +181,9 @@ def steps_to_goal(left: np.ndarray, right: np.ndarray, goal: np.ndarray, params:
     n is the fewest steps of at most the gait's length whose `plan_footsteps` walk ends at or past the goal
     along the heading, and the length the one (found by bisection: the walk's end grows with it) that ends
     there. Within half a step length of the goal along the heading, or past it: n = 0, or, with the feet's
-    middle more than `tolerance` off the goal's line sideways, side steps of length 0 (at least two, each
-    moving the line by at most half the step width)."""
+    middle more than `tolerance` off the goal's line sideways, side steps of length 0 (at least two). Either
+    way each step moves the centre line by at most `max_shift` (the step width's room in the legs' lateral
+    band): more steps, shorter ones, when the goal's line is far to the side."""
     rotation = np.eye(2) if heading is None else heading
     feet = {f: rotation.T @ np.asarray(p, float)[:2] for f, p in (("left", left), ("right", right))}
     target = rotation.T @ np.asarray(goal, float)[:2]
@@ -191,13 +193,14 @@ def steps_to_goal(left: np.ndarray, right: np.ndarray, goal: np.ndarray, params:
         return 0.5 * float(steps[-1].position[0] + steps[-2].position[0])
 
     middle = 0.5 * (feet["left"] + feet["right"])
+    shift = abs(float(target[1] - middle[1]))
+    sideways = math.ceil(shift / max_shift - 1e-9) if max_shift < math.inf else 1
     if target[0] - middle[0] < 0.5 * params.step_length:
-        # at the goal along the heading: side steps onto its line, each moving it at most half a step width
-        shift = abs(float(target[1] - middle[1]))
+        # at the goal along the heading: side steps onto its line
         if shift <= tolerance:
             return 0, params.step_length, float(target[1])
-        return max(2, math.ceil(shift / (0.5 * params.step_width))), 0.0, float(target[1])
-    n = 1
+        return max(2, sideways), 0.0, float(target[1])
+    n = max(1, sideways)
     while end(n, params.step_length) < target[0] - 1e-9:
         n += 1
     low, high = 0.0, params.step_length

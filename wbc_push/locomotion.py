@@ -227,10 +227,14 @@ class Locomotion:
             trailing = "left"
         n_steps, centre_line = self.walk_request, None
         if self._resuming and self._walk_goal is not None:
-            # the rest of an interrupted walk goes to its goal from wherever the feet are now
-            n_steps, length, centre_line = steps_to_goal(centres["left"], centres["right"], self._walk_goal,
-                                                         params, trailing, self._heading[:2, :2],
-                                                         g.goal_tolerance)
+            # The rest of an interrupted walk goes to its goal from wherever the feet are now: along the heading
+            # on the feet's own line, then side steps (of no length) onto the goal's line. (Moving the line
+            # during the walk's steps made the paper's slow walk fall after a ×2 front push: 4 s single
+            # supports, each shifting the COG 7 cm sideways over a foot that had just taken it.)
+            n_steps, length, line = steps_to_goal(centres["left"], centres["right"], self._walk_goal, params,
+                                                  trailing, self._heading[:2, :2], g.goal_tolerance,
+                                                  g.step_width - self.config.min_width)
+            centre_line = line if length == 0.0 else None
             params = dataclasses.replace(params, step_length=length)
             if n_steps == 0:       # at the goal already: stand (settling after a capture step's landing)
                 self.walk_request, self._resuming = None, False
