@@ -365,11 +365,13 @@ def test_a_push_while_walking_steps_resumes_after_the_landing_and_walks_on_once_
     t_walk, out = outputs[-1]
     assert out.mode is Mode.WALK and all(o.mode is Mode.RESUME for _, o in outputs[:-1])
     assert st.rest_time - 1e-9 <= t_walk - rest_from <= st.rest_time + 2 * PERIOD
-    # the rest of the walk goes to the first walk's goal from where the capture step landed (beyond the plan:
-    # fewer steps than the four left, none longer than the gait's), and closes with the feet side by side there
+    # the rest of the walk goes to the first walk's goal along the heading from where the capture step landed
+    # (beyond the plan: fewer steps than the four left, none longer than the gait's), on the feet's own line
+    # (side steps onto the goal's line come after it), and closes with the feet side by side there
     steps = locomotion.gait.pattern.footsteps
     assert 1 + 1 <= len(steps) <= 4 + 1 and len(locomotion.capture_steps) == 1
-    np.testing.assert_allclose(0.5 * (steps[-1].position + steps[-2].position), goal, atol=1e-6)
+    line = 0.5 * (robot.sole_centre("left")[1] + robot.sole_centre("right")[1])
+    np.testing.assert_allclose(0.5 * (steps[-1].position + steps[-2].position), [goal[0], line], atol=1e-6)
     landed = {f: robot.sole_centre(f) for f in ("left", "right")}
     for step in steps[:-1]:
         assert step.position[0] - landed[other_foot(step.side)][0] <= tasks.gait.step_length + 1e-9
