@@ -109,6 +109,17 @@ def test_an_unexpected_error_is_one_line_and_debug_shows_its_traceback(monkeypat
         main(["stand", "--duration", "0.1", "--debug"])
 
 
+@pytest.mark.parametrize(("argv", "says"), [
+    (["envelope", "--gait", "walk", "--variants", "full", "--swing-phases", "0.1,1.0"], "--swing-phases"),
+    (["envelope", "--gait", "walk", "--variants", "full", "--swing-phases", "0.1,0.1"], "--swing-phases"),
+    (["envelope", "--gait", "walk", "--variants", "full", "--swing-phases", "x"], "--swing-phases"),
+    (["envelope", "--gait", "stand", "--swing-phases", "0.1"], "only with --gait walk"),
+])
+def test_bad_swing_phases_are_one_line_naming_the_option(argv, says):
+    status, _, err = run_cli(argv)
+    assert status == 2 and err.count("\n") == 1 and says in err
+
+
 # --- generated command lines ------------------------------------------------------------------------------------
 
 POSE = ("--yaw", "--start-x", "--start-y")
@@ -120,7 +131,8 @@ OPTIONS = {        # each command's options with a value, and its flags
               "--log", "--profile", "--trial-seed", "--without"), ("--noise", "--ankle-ft")),
     "demo": (("--robot", "--tasks", "--out", *POSE), ("--no-video",)),
     "reproduce": (("--robot", "--tasks", "--out", "--workers", *POSE), ()),
-    "envelope": (("--robot", "--tasks", "--gait", "--variants", "--directions", "--phases", "--seeds", "--body",
+    "envelope": (("--robot", "--tasks", "--gait", "--variants", "--directions", "--phases", "--swing-phases",
+                  "--seeds", "--body",
                   "--push-duration", "--high", "--tolerance", "--steps", "--workers", "--executor", "--scheduler",
                   "--out", *POSE), ("--noise", "--independent-searches", "--resume")),
     "trials": (("--robot", "--tasks", "--gait", "--profile", "--variant", "--n", "--first-seed", "--directions",
