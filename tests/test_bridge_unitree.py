@@ -31,7 +31,7 @@ from wbc_push.bridge.unitree_hg import (
 from wbc_push.command import hold_command
 from wbc_push.types import RobotState
 
-# Written from ../shared/unitree_hg.md (the IDL's field order, natural alignment), not from our layout code.
+# Written from Unitree's unitree_hg IDL (its field order, natural alignment), not from our layout code.
 LOWCMD = "<2B2x" + "B3x5fI" * 35 + "5I"
 LOWSTATE = "<2I2B2xI" + "13fh2x" + "B3x4f2hf7I" * 35 + "40B5I"
 FAST = settings(max_examples=80, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])

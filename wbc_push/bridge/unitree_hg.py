@@ -1,6 +1,6 @@
 """Unitree's `unitree_hg` low-level messages (G1, H1-2) as Cyclone DDS IDL types, written here.
 
-Type names and field order are Unitree's (`unitree_hg::msg::dds_::LowCmd_` etc., `../shared/unitree_hg.md`);
+Type names and field order are Unitree's (`unitree_hg::msg::dds_::LowCmd_` etc., unitree_sdk2_python's IDL);
 the `[dds]` extra (cyclonedds 11.x) provides the IDL machinery. `c_layout` derives a type's packed C layout
 (natural alignment, little-endian) from its fields, which is what the CRC runs over: `LowCmd_` packs to 1004
 bytes, `LowState_` to 2092 (`tests/test_bridge_unitree.py` checks sizes and offsets against a `struct`
