@@ -751,6 +751,15 @@ class _Checker:
             raise self.fail("--without", allowed, text)
         self.args.without = tables
 
+    def executor(self) -> None:
+        """--workers, --executor and --scheduler (a Dask address, only with the dask executor)."""
+        args = self.args
+        self.integer("workers", 1, MAX_WORKERS)
+        self.choice("executor", EXECUTORS)
+        if args.scheduler is not None and (args.executor != "dask" or not args.scheduler.strip()):
+            raise self.fail("--scheduler", "a Dask scheduler address (tcp://HOST:PORT), with --executor dask",
+                            args.scheduler)
+
     def numbers(self, name: str, allowed: str, ok: Callable[[float], bool]) -> list[float]:
         """A comma-separated list of distinct finite numbers, each `ok`."""
         text = getattr(self.args, name)
@@ -876,22 +885,11 @@ def validate_args(args: argparse.Namespace) -> argparse.Namespace:
                 c.walking_variant("--variants", v)
         args.variants = variants
         c.integer("directions", 1, MAX_DIRECTIONS)
-        allowed = "comma-separated distinct stride fractions, each in [0, 1)"
-        try:
-            phases = [float(p) for p in args.phases.split(",")]
-        except ValueError:
-            raise c.fail("--phases", allowed, args.phases) from None
-        if not all(0.0 <= p < 1.0 for p in phases) or len(set(phases)) != len(phases):   # (NaN fails the range)
-            raise c.fail("--phases", allowed, args.phases)
-        args.phases = phases
+        args.phases = c.numbers("phases", "comma-separated distinct stride fractions, each in [0, 1)",
+                                lambda x: 0.0 <= x < 1.0)
         if args.swing_phases is not None:
-            allowed = "comma-separated distinct fractions of a single support, each in [0, 1)"
-            try:
-                swing = [float(p) for p in args.swing_phases.split(",")]
-            except ValueError:
-                raise c.fail("--swing-phases", allowed, args.swing_phases) from None
-            if not all(0.0 <= p < 1.0 for p in swing) or len(set(swing)) != len(swing):
-                raise c.fail("--swing-phases", allowed, args.swing_phases)
+            swing = c.numbers("swing_phases", "comma-separated distinct fractions of a single support, each in "
+                              "[0, 1)", lambda x: 0.0 <= x < 1.0)
             if args.gait != "walk":
                 raise c.fail("--swing-phases", "only with --gait walk", args.swing_phases)
             gait = c.tasks().gait
@@ -903,11 +901,7 @@ def validate_args(args: argparse.Namespace) -> argparse.Namespace:
         high = c.number("high", "m/s, a number > 0", lambda x: x > 0.0)
         c.number("tolerance", f"m/s, a number > 0 and below --high ({high:g})", lambda x: 0.0 < x < high)
         c.integer("steps", 1, MAX_STEPS)
-        c.integer("workers", 1, MAX_WORKERS)
-        c.choice("executor", EXECUTORS)
-        if args.scheduler is not None and (args.executor != "dask" or not args.scheduler.strip()):
-            raise c.fail("--scheduler", "a Dask scheduler address (tcp://HOST:PORT), with --executor dask",
-                         args.scheduler)
+        c.executor()
         c.folder("out")
         robot = c.robot()
         c.tasks()
@@ -940,11 +934,7 @@ def validate_args(args: argparse.Namespace) -> argparse.Namespace:
                                 lambda x: 0.0 <= x <= MAX_PUSH_DV)
         c.number("push_duration", "seconds, a number > 0", lambda x: x > 0.0)
         c.integer("steps", 1, MAX_STEPS)
-        c.integer("workers", 1, MAX_WORKERS)
-        c.choice("executor", EXECUTORS)
-        if args.scheduler is not None and (args.executor != "dask" or not args.scheduler.strip()):
-            raise c.fail("--scheduler", "a Dask scheduler address (tcp://HOST:PORT), with --executor dask",
-                         args.scheduler)
+        c.executor()
         c.folder("out")
         robot = c.robot()
         c.tasks()
