@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import random
 import socket
+from collections.abc import Callable
 
 from wbc_push.bridge.clock import Clock, MonotonicClock
 from wbc_push.bridge.transport import CommandSample, LinkStats, Sample
@@ -69,6 +70,23 @@ class _Endpoint:
             self.stats.received += 1
             yield data
 
+    def _newest(self, size: int, decode: Callable[[bytes], tuple]) -> tuple | None:
+        """The newest datagram since the last call that `decode` (header first) accepts and that comes in
+        order; every other one is dropped and counted under its reason."""
+        newest = None
+        for data in self._datagrams(size):
+            try:
+                decoded = decode(data)
+            except PacketError as exc:
+                self.stats.drop(exc.reason)
+                continue
+            if not self.filter.accept(decoded[0]):
+                self.stats.drop(OUT_OF_ORDER)
+                continue
+            self.stats.accepted += 1
+            newest = decoded
+        return newest
+
     def _send(self, data: bytes) -> None:
         try:
             self.socket.sendto(data, self.peer)
@@ -90,18 +108,7 @@ class UdpControllerLink(_Endpoint):
         self._size = state_size(self.joints)
 
     def receive(self) -> Sample | None:
-        newest = None
-        for data in self._datagrams(self._size):
-            try:
-                header, state = decode_state(data, self.robot_id, self.joints)
-            except PacketError as exc:
-                self.stats.drop(exc.reason)
-                continue
-            if not self.filter.accept(header):
-                self.stats.drop(OUT_OF_ORDER)
-                continue
-            self.stats.accepted += 1
-            newest = (header, state)
+        newest = self._newest(self._size, lambda data: decode_state(data, self.robot_id, self.joints))
         if newest is None:
             return None
         header, state = newest
@@ -125,18 +132,7 @@ class UdpRobotLink(_Endpoint):
         return sequence
 
     def receive(self) -> CommandSample | None:
-        newest = None
-        for data in self._datagrams(self._size):
-            try:
-                header, answers, command = decode_command(data, self.robot_id, self.joints)
-            except PacketError as exc:
-                self.stats.drop(exc.reason)
-                continue
-            if not self.filter.accept(header):
-                self.stats.drop(OUT_OF_ORDER)
-                continue
-            self.stats.accepted += 1
-            newest = (header, answers, command)
+        newest = self._newest(self._size, lambda data: decode_command(data, self.robot_id, self.joints))
         if newest is None:
             return None
         header, answers, command = newest
