@@ -20,8 +20,7 @@ CENTRES = {"left": np.array([0.0, 0.1185]), "right": np.array([0.0, -0.1185])}
 @pytest.fixture
 def setup(g1, tasks):
     st = tasks.stepping
-    limits = StepLimits(g1.max_step_length, st.min_width, st.max_width, st.long_step_min_width, st.wide_until,
-                        st.long_step_from)
+    limits = StepLimits.of(g1.max_step_length, st)
     polygon = g1.feet[0].sole_polygon - sole_centre(g1.feet[0])
 
     def sole(centre):

@@ -82,17 +82,19 @@ def stance_cog_height(standing_height: float, leg_length: float, split: float) -
     return standing_height - (leg_length - math.sqrt(leg_length * leg_length - half * half))
 
 
+def anchored_soles(robot: RobotSpec, est: EstimatedState) -> dict[str, np.ndarray]:
+    """Each sole frame (world) at its anchor; a foot the estimator does not feel on the ground (no anchor:
+    it carries too little) where the leg kinematics put it."""
+    return {f.name: est.sole_positions[f.name] if f.name in est.sole_positions
+            else est.terms.contacts[f.sole_frame].translation for f in robot.feet}
+
+
 def support_points(robot: RobotSpec, stance: tuple[str, ...], est: EstimatedState) -> np.ndarray:
-    """The corners (x, y) of the stance soles at their anchors; a stance foot the estimator does not feel on
-    the ground yet (no anchor) is where the leg kinematics put it. The soles are oriented along the heading."""
+    """The corners (x, y) of the stance soles (`anchored_soles`), oriented along the heading."""
     heading = est.heading[:2, :2]
-    points = []
-    for foot in robot.feet:
-        if foot.name in stance:
-            anchor = est.sole_positions.get(foot.name)
-            origin = anchor if anchor is not None else est.terms.contacts[foot.sole_frame].translation
-            points.append(origin[:2] + foot.sole_polygon @ heading.T)
-    return np.vstack(points)
+    soles = anchored_soles(robot, est)
+    return np.vstack([soles[foot.name][:2] + foot.sole_polygon @ heading.T
+                      for foot in robot.feet if foot.name in stance])
 
 
 class Debounce:
@@ -193,17 +195,14 @@ class Locomotion:
         heading = self._heading = est.heading
         offsets = {f.name: heading @ np.array([*sole_centre(f), 0.0]) for f in self.robot.feet}   # world
         # a foot not felt on the floor yet (its first samples carry little load) is where the legs put it
-        soles = {f: est.sole_positions[f] if f in est.sole_positions
-                 else est.terms.contacts[self._sole_frames[f]].translation for f in self.feet}
+        soles = anchored_soles(self.robot, est)
         support = np.mean([soles[f] + offsets[f] for f in self.feet], axis=0)
         self._standing_height = float(support[2] + self.robot.nominal_cog_height)
         self._com = ComReference.at_rest(support + np.array([0.0, 0.0, self.robot.nominal_cog_height]))
         offsets = {f: offset[:2] for f, offset in offsets.items()}
         st = self.config
-        limits = StepLimits(self.robot.max_step_length, st.min_width, st.max_width, st.long_step_min_width,
-                            st.wide_until, st.long_step_from)
-        self._steps = StepController(self.omega, limits, st.step_time, offsets, st.swing_choice_margin,
-                                     st.side_step_ratio, heading[:2, :2].copy())
+        self._steps = StepController(self.omega, StepLimits.of(self.robot.max_step_length, st), st.step_time,
+                                     offsets, st.swing_choice_margin, st.side_step_ratio, heading[:2, :2].copy())
 
     def _stance_height(self, first: np.ndarray, second: np.ndarray) -> float:
         """COG height for a stance with sole centres `first`, `second` (see `stance_cog_height`)."""
@@ -218,9 +217,7 @@ class Locomotion:
                                 self.robot.nominal_cog_height)
         # A foot on the floor that carries too little to be felt (the rear foot of a long stance, the COG over
         # the front one) has no anchor: it starts where the leg kinematics put it, and it steps first.
-        soles = {f: est.sole_positions[f] if f in est.sole_positions
-                 else est.terms.contacts[self._sole_frames[f]].translation for f in self.feet}
-        centres = self._steps.sole_centres(soles)
+        centres = self._steps.sole_centres(anchored_soles(self.robot, est))
         forward = self._heading[:2, 0]
         trailing = min(centres, key=lambda f: float(forward @ centres[f]))  # the foot behind steps first
         if abs(float(forward @ (centres["left"] - centres["right"]))) < g.side_by_side_tolerance:

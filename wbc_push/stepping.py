@@ -20,11 +20,15 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from wbc_push.physics import GRAVITY
 from wbc_push.types import lateral_sign, other_foot
+
+if TYPE_CHECKING:
+    from wbc_push.taskfile import SteppingConfig
 
 
 def orbital_energy(x: float, xd: float, x_support: float, cog_height: float, gravity: float = GRAVITY) -> float:
@@ -58,6 +62,12 @@ class StepLimits:
     long_min_width: float | None = None   # the lateral minimum for long steps (None: min_width throughout)
     wide_until: float = 0.0
     long_from: float = 0.0
+
+    @classmethod
+    def of(cls, max_length: float, stepping: SteppingConfig) -> StepLimits:
+        """The limits of a robot file's `max_step_length_m` and a task file's `[stepping]` band."""
+        st = stepping
+        return cls(max_length, st.min_width, st.max_width, st.long_step_min_width, st.wide_until, st.long_step_from)
 
     def lateral_minimum(self, dx: float) -> float:
         """The lateral minimum for a foothold |dx| ahead of or behind the stance foot."""

@@ -206,8 +206,7 @@ def push_bounds(sim: Simulation, direction_deg: float, robot: RobotSpec, tasks: 
     omega = lipm_omega(robot.nominal_cog_height)
     st = tasks.stepping
     heading = sim.start.rotation()[:2, :2]
-    limits = StepLimits(robot.max_step_length, st.min_width, st.max_width, st.long_step_min_width,
-                        st.wide_until, st.long_step_from)
+    limits = StepLimits.of(robot.max_step_length, st)
     polygon = robot.feet[0].sole_polygon - sole_centre(robot.feet[0])
     centres = {f.name: c[:2] for f, c in zip(robot.feet, sim.foot_positions(), strict=True)}
     foot, left = swing if swing is not None else (None, None)
