@@ -19,12 +19,12 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
-from wbc_push.runner import EXECUTORS, RowFile, duration_text, eta_seconds, job_executor, run_jobs
+from wbc_push.executors import EXECUTORS, RowFile, duration_text, eta_seconds, job_executor, run_jobs
 
 if TYPE_CHECKING:
     from wbc_push.sim.trial import TrialRun
 
-cell_executor = job_executor          # (the executors, the CSV and the job loop are wbc_push.runner's)
+cell_executor = job_executor          # (the executors, the CSV and the job loop are wbc_push.executors's)
 __all__ = ["EXECUTORS", "cell_executor"]
 
 

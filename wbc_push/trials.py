@@ -9,8 +9,8 @@ absolute value from `dv_values`. A row holds the trial seed, the push, the outco
 `fall_time_s`, ...) and every drawn parameter (`RealityParams.columns`, written exactly: `repr`), so that
 `replay_command(row)` runs the same trial again: `wbc-push push ... --profile P --trial-seed N`.
 
-The rows go to `OUT/trials.csv` as trials finish (`wbc_push.runner.RowFile`: `--resume` after a kill keeps
-the complete rows and runs only the trials missing); the workers are `wbc_push.runner`'s, as the envelope's.
+The rows go to `OUT/trials.csv` as trials finish (`wbc_push.executors.RowFile`: `--resume` after a kill keeps
+the complete rows and runs only the trials missing); the workers are `wbc_push.executors`'s, as the envelope's.
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
+from wbc_push.executors import RowFile, duration_text, eta_seconds, run_jobs
 from wbc_push.output import atomic_write_text, json_text
-from wbc_push.runner import RowFile, duration_text, eta_seconds, run_jobs
 
 CSV_NAME = "trials.csv"
 PLAN_NAME = "trials-plan.json"   # what the rows were drawn with: a resume must draw the same way
