@@ -299,15 +299,17 @@ def test_switching_a_table_off_keeps_every_other_draw_and_makes_it_neutral(g1):
         profile.without({"imus"})
 
 
-def test_the_attitude_error_has_its_std_and_correlation_time():
+def test_the_attitude_error_has_its_std_correlation_time_and_a_gyro_like_rate():
     from wbc_push.sim.reality.imu import AttitudeError
 
     period, tau, std = 0.002, 0.05, 0.01
     error = AttitudeError(std, tau, period, np.random.default_rng(3))
     n = np.array([error.sample() for _ in range(100_000)])[:, 0]
     assert n.std() == pytest.approx(std, rel=0.1)
-    lag = round(tau / period)        # autocorrelation exp(−Δt/τ): e⁻¹ one correlation time apart
-    assert np.corrcoef(n[:-lag], n[lag:])[0, 1] == pytest.approx(math.exp(-1.0), abs=0.05)
+    lag = round(tau / period)        # autocorrelation (1 + Δt/τ) e^(−Δt/τ): 2/e one correlation time apart
+    assert np.corrcoef(n[:-lag], n[lag:])[0, 1] == pytest.approx(2.0 * math.exp(-1.0), abs=0.05)
+    # its rate is smooth, σ/τ, not a first-order process's σ √(2/(τT)) (here 0.2 against 2.0 rad/s)
+    assert (np.diff(n) / period).std() == pytest.approx(std / tau, rel=0.1)
     white = np.array([AttitudeError(std, 0.0, period, np.random.default_rng(4)).sample() for _ in range(2)])
     assert white.shape == (2, 2)
     assert AttitudeError(0.0, tau, period, np.random.default_rng(5)).sample() is None

@@ -12,11 +12,18 @@ and its rate and specific-force sensors, in its own frame,
 
     ω = Mᵀ ω_model + b_ω + n_ω,   a = Mᵀ a_model + b_a + n_a,   n ~ N(0, σ² I) per sample.
 
-The roll and pitch errors n are a first-order Gauss-Markov process per axis (`AttitudeError`): with T the
-sample period and τ the correlation time, n_k = a n_{k−1} + √(1 − a²) σ w_k, w_k ~ N(0, 1), a = exp(−T/τ),
-started from N(0, σ²): stationary, std σ, autocorrelation exp(−|Δt|/τ). An attitude filter integrates the
-gyro and corrects it slowly with the accelerometer, so its error wanders rather than jumping from sample to
-sample; τ = 0 makes it white (a new draw every sample).
+The roll and pitch errors n are a second-order Gauss-Markov process per axis (`AttitudeError`): with T the
+sample period, τ the correlation time and a = exp(−T/τ),
+
+    y_k = a y_{k−1} + √(1 − a²) √2 σ w_k,   n_k = a n_{k−1} + (1 − a) y_k,   w_k ~ N(0, 1),
+
+a wandering y (std √2 σ) smoothed once more with the same time constant, started from its stationary
+distribution (y ~ N(0, 2σ²), n | y ~ N(y/2, σ²/2)): n has std σ and wanders over about τ. An attitude filter
+integrates the gyro and corrects it slowly with the accelerometer, so its error wanders rather than jumping
+from sample to sample, and its rate is of the gyro's noise, ~σ/τ (~5 mrad/s for 0.2° over 0.75 s). A
+first-order process of the same σ and τ has a rate noise of σ √(2/(τT)) per sample (0.13 rad/s, 25 times
+that): fed through the leg kinematics it read as ~4 cm/s of COG velocity noise, which no robot's gyro-driven
+filter produces. τ = 0 makes n white (a new draw every sample).
 
 The controller still assumes the sensor is the model's IMU frame: the mounting error, drift, biases and
 noise reach it as they would on a robot.
@@ -46,13 +53,14 @@ def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 class AttitudeError:
-    """The filter's roll and pitch error, a first-order Gauss-Markov process per axis (module docstring)."""
+    """The filter's roll and pitch error, a second-order Gauss-Markov process per axis (module docstring)."""
 
     def __init__(self, std: float, correlation_time: float, period: float, rng: np.random.Generator) -> None:
         self.std = float(std)
         self.a = math.exp(-period / correlation_time) if correlation_time > 0.0 else 0.0
         self.rng = rng
         self._n: np.ndarray | None = None
+        self._y: np.ndarray | None = None
 
     @property
     def active(self) -> bool:
@@ -61,8 +69,15 @@ class AttitudeError:
     def sample(self) -> np.ndarray | None:
         if not self.active:
             return None
-        w = self.rng.normal(0.0, self.std, 2)
-        self._n = w if self._n is None else self.a * self._n + math.sqrt(1.0 - self.a * self.a) * w
+        if self.a == 0.0:
+            self._n = self.rng.normal(0.0, self.std, 2)
+        elif self._n is None or self._y is None:
+            self._y = self.rng.normal(0.0, math.sqrt(2.0) * self.std, 2)
+            self._n = 0.5 * self._y + self.rng.normal(0.0, self.std / math.sqrt(2.0), 2)
+        else:
+            w = self.rng.normal(0.0, math.sqrt(2.0) * self.std, 2)
+            self._y = self.a * self._y + math.sqrt(1.0 - self.a * self.a) * w
+            self._n = self.a * self._n + (1.0 - self.a) * self._y
         return self._n
 
 
