@@ -55,17 +55,26 @@ def test_nan_and_stale_input_give_safe_commands_and_are_counted(g1, tasks):
     cmd = ctrl.step(dataclasses.replace(good, q=bad_q))
     assert cmd.safe_fallback and ctrl.stats.invalid_inputs == 1
     _assert_within_limits(g1, cmd)
-    cmd = ctrl.step(good)
-    assert not cmd.safe_fallback
-    cmd = ctrl.step(good)  # the same time stamp again: stale
-    assert cmd.safe_fallback and ctrl.stats.stale_inputs == 1
+    solved = ctrl.step(good)
+    assert not solved.safe_fallback
+    cmd = ctrl.step(good)  # the same time stamp again: stale, the last command again, advanced along its velocity
+    assert not cmd.safe_fallback and ctrl.stats.stale_inputs == 1
+    period = sim.control_period
+    np.testing.assert_allclose(cmd.q, np.clip(solved.q + solved.dq * period, g1.q_min, g1.q_max))
+    np.testing.assert_array_equal(cmd.tau, solved.tau)
+    _assert_within_limits(g1, cmd)
+    for k in range(2, tasks.controller.stream.max_repeated_samples + 1):
+        cmd = ctrl.step(good)
+        np.testing.assert_allclose(cmd.q, np.clip(solved.q + solved.dq * (k * period), g1.q_min, g1.q_max))
+    cmd = ctrl.step(good)  # one stale sample too many: the safe command
+    assert cmd.safe_fallback and ctrl.stats.stale_inputs == tasks.controller.stream.max_repeated_samples + 1
     _assert_within_limits(g1, cmd)
     cmd = ctrl.step(dataclasses.replace(good, t=good.t + 0.002, imu_quat=np.full(4, np.inf)))
     assert cmd.safe_fallback and ctrl.stats.invalid_inputs == 2
     cmd = ctrl.step(dataclasses.replace(good, t=good.t + 0.004, imu_quat=np.zeros(4)))  # finite, not a rotation
     assert cmd.safe_fallback and ctrl.stats.invalid_inputs == 3
     _assert_within_limits(g1, cmd)
-    assert ctrl.stats.ticks == 10
+    assert ctrl.stats.ticks == 10 + tasks.controller.stream.max_repeated_samples
 
 
 def test_failed_qp_gives_safe_command_within_limits(g1, tasks):

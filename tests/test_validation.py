@@ -105,6 +105,7 @@ def test_q_of_20_entries_gets_the_safe_command_of_the_robot_files_shape(g1, task
     # it holds the last accepted posture (the tick before's), not the malformed one nor the nominal one
     np.testing.assert_array_equal(cmd.q, np.clip(before.q, g1.q_min, g1.q_max))
     assert not ctrl.step(good).safe_fallback
+    ctrl.step(dataclasses.replace(good, q=good.q[:20]))     # a safe command: a stale sample after it gets one too
     held = ctrl.step(dataclasses.replace(good, t=good.t + 0.4 * sim.control_period))   # too soon: stale
     assert held.safe_fallback and ctrl.stats.stale_inputs == 1
     np.testing.assert_array_equal(held.q, np.clip(good.q, g1.q_min, g1.q_max))

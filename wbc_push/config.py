@@ -184,6 +184,14 @@ class Section:
             raise ConfigError(self.file_of(key), self._key(key), f"a number in [{low}, {high}]", value)
         return float(value)
 
+    def integer(self, key: str, low: int | None = None, high: int | None = None) -> int:
+        value = self.raw(key)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(self.file_of(key), self._key(key), "an integer", value)
+        if (low is not None and value < low) or (high is not None and value > high):
+            raise ConfigError(self.file_of(key), self._key(key), f"an integer in [{low}, {high}]", value)
+        return value
+
     def array(self, key: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
         value = self.raw(key)
         try:

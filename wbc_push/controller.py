@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from wbc_push.cmp import PushSensing, PushSensingOutput
-from wbc_push.command import hold_command, integrate_command
+from wbc_push.command import clip_command, hold_command, integrate_command
 from wbc_push.config import ConfigError
 from wbc_push.estimation import EstimatedState, StateEstimator
 from wbc_push.locomotion import Locomotion, LocomotionOutput
@@ -110,6 +110,8 @@ class PushRecoveryController:
         self.stats = ControllerStats()
         self._last_tau = np.zeros(self.robot.n_joints)
         self._held_q: np.ndarray | None = None    # the last accepted sample's q: what the safe command holds
+        self._last_command: JointCommand | None = None   # the last tick's solved command ...
+        self._repeats = 0                                # ... and how many stale samples in a row have had it since
 
     def _reset_stages(self) -> None:
         for stage in (self.estimator, self.push_sensing, self.regulator, self.locomotion, self.qp.solver):
@@ -149,6 +151,9 @@ class PushRecoveryController:
                 self._held_q = state.q        # a sample of the right form: the latest measured posture
             elif rejected.kind == STALE:
                 self.stats.stale_inputs += 1
+                repeated = self._repeated_command()
+                if repeated is not None:
+                    return repeated
             else:
                 self.stats.invalid_inputs += 1
             return self._safe(rejected.reason, rejected.detail)
@@ -186,6 +191,7 @@ class PushRecoveryController:
             command = integrate_command(self.robot, state.q, state.dq, solution.acceleration[6:], solution.tau,
                                         self.control_period)
             self._last_tau = command.tau
+            self._last_command, self._repeats = command, 0
         else:
             self.stats.qp_failures += 1
             command = self._safe(f"QP failed: {solution.status}")
@@ -195,8 +201,26 @@ class PushRecoveryController:
                                   time.perf_counter() - start, times)
         return command
 
+    def _repeated_command(self) -> JointCommand | None:
+        """A stale sample (no newer state than the last one: a repeated, late or out-of-order sample) right after
+        a solved tick: the last command again, its posture advanced along its velocity, q* + k T dq* for the
+        k-th such sample in a row, T the control period (what the drive would do with no new command, but for
+        the advance), for up to `[stream] max_repeated_samples` in a row; None after that, or after any other
+        rejected sample or failure (then the safe command). The safe command instead would hold the measured
+        posture at zero velocity: a brake on every joint in motion, at every sample a jittered stream repeats."""
+        last = self._last_command
+        if last is None or self._repeats >= self.config.stream.max_repeated_samples:
+            return None
+        self._repeats += 1
+        if self.stats.stale_inputs in (1, 10, 100, 1000):
+            log.info("stale sample at t=%s: the last command again (%d stale so far)", self.clock.last_t,
+                     self.stats.stale_inputs)
+        return clip_command(self.robot, last.q + last.dq * (self._repeats * self.control_period), last.dq, last.tau,
+                            safe=False)
+
     def _safe(self, reason: str, detail: str = "") -> JointCommand:
         """The safe command, counted under `reason` (a fixed string; `detail` only goes to the log)."""
+        self._last_command = None      # a stale sample after this one gets the safe command too
         count = self.stats.failure_reasons[reason] = self.stats.failure_reasons.get(reason, 0) + 1
         if count in (1, 10, 100, 1000):
             log.warning("safe command at t=%s: %s%s (%d so far)", self.clock.last_t, reason,

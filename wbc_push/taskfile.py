@@ -204,6 +204,7 @@ class StreamConfig:
                                   # interruption: the safe command, then the stages start afresh
     min_step_periods: float       # a sample less than this many control periods after the last one is rejected
     quaternion_norm_tolerance: float   # an IMU quaternion whose norm is off 1 by more than this is not a rotation
+    max_repeated_samples: int     # stale samples in a row after a solved tick that get its command again
 
 
 EXPERIMENT_TABLES: dict[str, tuple[str, ...]] = {
@@ -377,7 +378,7 @@ def _wbc(root: Section) -> WbcConfig:
         acceleration_weight=reg.number("acceleration_weight", low=0.0),
         wrench_weight=reg.array("wrench_weight", (6,)),
         solver_eps_abs=w.number("solver_eps_abs", low=1e-12, high=1e-2),
-        solver_max_iter=int(w.number("solver_max_iter", low=1, high=1e6)),
+        solver_max_iter=w.integer("solver_max_iter", low=1, high=1_000_000),
         check_tolerance=w.number("check_tolerance", low=0.0, high=1.0),
     )
 
@@ -517,7 +518,8 @@ def _stream(root: Section) -> StreamConfig:
     sm = root.section("stream")
     return StreamConfig(max_gap=sm.number("max_gap_s", low=1e-4, high=10.0),
                         min_step_periods=sm.number("min_step_periods", low=0.0, high=1.0),
-                        quaternion_norm_tolerance=sm.number("quaternion_norm_tolerance", low=0.0, high=0.5))
+                        quaternion_norm_tolerance=sm.number("quaternion_norm_tolerance", low=0.0, high=0.5),
+                        max_repeated_samples=sm.integer("max_repeated_samples", low=0, high=100))
 
 
 def _controller(root: Section) -> ControllerConfig:
@@ -539,8 +541,8 @@ def _trial_settings(root: Section) -> dict[str, float | int]:
     t = root.section("trial")
     return dict(settle=t.number("settle_s", low=0.0), recovery_window=t.number("recovery_window_s", low=0.0),
                 rest_velocity=t.number("rest_velocity_mps", low=0.0), walk_rest=t.number("walk_rest_s", low=0.0),
-                bound_steps=int(t.number("bound_steps", low=1, high=20)),
-                max_capture_steps=int(t.number("max_capture_steps", low=0, high=50)))
+                bound_steps=t.integer("bound_steps", low=1, high=20),
+                max_capture_steps=t.integer("max_capture_steps", low=0, high=50))
 
 
 def _fall_settings(root: Section) -> dict[str, float]:
