@@ -390,3 +390,59 @@ def test_a_foot_the_controller_lifts_does_not_anchor_the_base(g1, tasks):
         shifts[lifting] = float(np.linalg.norm(est.q[:3] - standing.q[:3]))
     assert shifts[("right",)] < 1e-3
     assert shifts[()] > 0.05
+
+
+def test_kalman_over_skipped_samples_predicts_once_per_period():
+    """A stream that skipped samples: n predictions, then the update (steady and not), as filterpy does it."""
+    import copy
+
+    period, z0 = 0.002, 0.66
+    kf = CogKalmanFilter(period, z0, np.diag([1e-9, 1e-6, 1e-4]), np.diag([0.004, 0.01, 0.2]) ** 2)
+    rng = np.random.default_rng(11)
+    u = np.array([0.01, -0.02])
+    for _ in range(5):
+        kf.update(rng.normal(0, 0.004, 2), rng.normal(0, 0.01, 2), rng.normal(0, 0.2, 2), u)
+    for steady_phase in (False, True):
+        while kf.steady != steady_phase:
+            kf.update(rng.normal(0, 0.004, 2), rng.normal(0, 0.01, 2), rng.normal(0, 0.2, 2), u)
+        reference = copy.deepcopy(kf.kf)
+        z = rng.normal(0, 0.01, 6)
+        estimate = kf.update(z[[0, 3]], z[[1, 4]], z[[2, 5]], u, periods=3)
+        for _ in range(2):
+            reference.x = reference.F @ reference.x + reference.B @ u.reshape(2, 1)
+            if not steady_phase:
+                reference.P = reference.F @ reference.P @ reference.F.T + reference.Q
+        if steady_phase:
+            reference.predict_steadystate(u=u.reshape(2, 1))
+            reference.update_steadystate(z)
+        else:
+            reference.predict(u=u.reshape(2, 1))
+            reference.update(z)
+        np.testing.assert_allclose(estimate, reference.x.reshape(2, 3), rtol=0.0, atol=1e-12)
+        with pytest.raises(AssertionError):   # one prediction would not be the same estimate
+            np.testing.assert_allclose(kf.update(z[[0, 3]], z[[1, 4]], z[[2, 5]], u), estimate, atol=1e-9)
+
+
+def test_wrench_observer_differentiates_over_the_time_since_the_last_sample(g1):
+    """The joint accelerations are (v − v_prev) / (n T) after n periods (a stream that skipped samples)."""
+    model = g1.model
+    frames = tuple(f.sole_frame for f in g1.feet)
+    q = standing_configuration(g1)
+    v0 = np.zeros(model.nv)
+    v1 = v0.copy()
+    v1[6:] = 0.02 * np.random.default_rng(2).standard_normal(g1.n_joints)
+    data = model.createData()
+    first = compute_model_terms(model, data, q, v0, frames, ())
+    jac = [first.contacts[f].jacobian for f in frames]
+    tau = first.nonlinear[6:].copy()
+    second = compute_model_terms(model, model.createData(), q, v1, frames, ())
+    results = []
+    for periods in (1, 2):
+        observer = JointTorqueWrenchObserver(g1.n_joints, 0.002, cutoff_hz=1e6, damping=1e-9)
+        observer.update(first, tau, jac)
+        results.append(observer.update(second, tau, jac, periods=periods))
+    inertial = [r - JointTorqueWrenchObserver(g1.n_joints, 0.002, cutoff_hz=1e6, damping=1e-9).update(
+        second, tau, jac) for r in results]
+    # the inertial part of the wrench halves over two periods
+    np.testing.assert_allclose(inertial[1], 0.5 * inertial[0], rtol=1e-6, atol=1e-6)
+    assert np.abs(inertial[0]).max() > 1.0

@@ -164,12 +164,16 @@ class JointTorqueWrenchObserver:
         gain = np.divide(1.0, denominator, out=np.zeros_like(denominator), where=denominator > 1e-12)
         return vectors @ ((vectors.T @ rhs) * gain)
 
-    def update(self, terms: ModelTerms, tau_measured: np.ndarray, jacobians: list[np.ndarray]) -> np.ndarray:
+    def update(self, terms: ModelTerms, tau_measured: np.ndarray, jacobians: list[np.ndarray],
+               periods: int = 1) -> np.ndarray:
+        """The filtered foot wrenches, one row per foot. `periods`: control periods since the last sample (a
+        stream that skipped samples): v̇ = (v − v_prev) / (n T), and the low-pass steps n periods,
+        α_n = 1 − (1 − α)ⁿ."""
         n = self.n_joints
         v = terms.v
         generalised = terms.nonlinear[-n:] - tau_measured
         if self._v_prev is not None:
-            generalised += terms.mass_matrix[-n:] @ ((v - self._v_prev) / self.period)
+            generalised += terms.mass_matrix[-n:] @ ((v - self._v_prev) / (periods * self.period))
         self._v_prev = v.copy()
         J = self._jacobian_buffer(len(jacobians))
         for i, jac in enumerate(jacobians):
@@ -183,7 +187,8 @@ class JointTorqueWrenchObserver:
         else:
             if any(implausible):
                 raw[implausible] = self._wrenches[implausible]
-            self._wrenches = self._wrenches + self.alpha * (raw - self._wrenches)
+            alpha = self.alpha if periods == 1 else 1.0 - (1.0 - self.alpha) ** periods
+            self._wrenches = self._wrenches + alpha * (raw - self._wrenches)
         self.rejected += sum(implausible)
         return self._wrenches.copy()
 
@@ -246,9 +251,18 @@ class CogKalmanFilter:
         self.steady = True
 
     def update(self, com_xy: np.ndarray, zmp_xy: np.ndarray, com_acc_xy: np.ndarray,
-               zmp_rate_xy: np.ndarray) -> np.ndarray:
-        """One predict/update; returns the state as a (2, 3) array: rows x, y; columns COG, COG rate, ZMP."""
+               zmp_rate_xy: np.ndarray, periods: int = 1) -> np.ndarray:
+        """`periods` predictions (the control periods since the last sample: more than one when the stream
+        skipped samples), then one update; returns the state as a (2, 3) array: rows x, y; columns COG, COG
+        rate, ZMP."""
         (cx, cy), (px, py), (ax, ay) = com_xy.tolist(), zmp_xy.tolist(), com_acc_xy.tolist()
+        if self.initialised:
+            u = zmp_rate_xy.reshape(2, 1)
+            for _ in range(periods - 1):
+                if self.steady:
+                    self.kf.x = self.kf.F @ self.kf.x + self.kf.B @ u
+                else:
+                    self.kf.predict(u=u)
         if self.steady:
             x = self._steady_step @ np.array([*self.kf.x[:, 0].tolist(), *zmp_rate_xy.tolist(),
                                               cx, px, ax, cy, py, ay])
@@ -378,7 +392,8 @@ class StateEstimator:
         self.observer.reset()
         self.kalman.reset()
         self._acc_filtered: np.ndarray | None = None
-        self._ticks = 0
+        self._ticks = 0               # control periods since the first sample
+        self._last_t: float | None = None
         self._load_share = [1.0 / len(self.feet)] * len(self.feet)
         self._friction_use = [0.0] * len(self.feet)   # |f_xy| / f_z per foot (sole frame), low-pass filtered
         self._last_slip: tuple[int, float] | None = None   # (foot index, time) of the last re-anchored slide
@@ -398,6 +413,10 @@ class StateEstimator:
         `lifting`: feet the controller is lifting (its planned swing feet): they do not anchor the leg
         kinematics while their wrenches still feel them on the floor (a foot peeling off moves with its leg)."""
         R, quat_xyzw = self._base_rotation(state.imu_quat)
+        # control periods since the last sample: a stream with jitter or drops skips some (each filter and
+        # finite difference below steps that long)
+        periods = 1 if self._last_t is None else max(1, round((state.t - self._last_t) / self.period))
+        self._last_t = state.t
         model = self.model
         q = np.empty(model.nq)
         q[:3] = 0.0
@@ -415,19 +434,20 @@ class StateEstimator:
             self.heading = yaw_rotation(terms.orientations[self.robot.base_link].rotation)
         rotations = np.array([terms.contacts[f].rotation for f in self._sole_frames])
         positions = np.array([terms.contacts[f].translation for f in self._sole_frames])
-        wrenches = self._foot_wrenches(terms, state, rotations)
-        self._update_contacts(wrenches, positions, rotations, lifting)
+        wrenches = self._foot_wrenches(terms, state, rotations, periods)
+        self._update_contacts(wrenches, positions, rotations, lifting, periods)
         zmp, grf = zmp_from_foot_wrenches(positions, rotations, wrenches)
         if not math.isfinite(zmp[0] + zmp[1]):
             zmp = terms.com[:2].copy()  # in flight the ZMP is undefined; the LIPM's is under the COG
         zmp_rate = np.zeros(2) if zmp_rate_reference is None else zmp_rate_reference
         com_acc = (R @ (self.imu_in_base @ state.imu_acc))[:2]  # horizontal: gravity drops out
-        cog = self.kalman.update(terms.com[:2], zmp, com_acc, zmp_rate)
+        cog = self.kalman.update(terms.com[:2], zmp, com_acc, zmp_rate, periods)
         if self._acc_filtered is None:
             self._acc_filtered = com_acc
         else:
-            self._acc_filtered = self._acc_filtered + self._acc_alpha * (com_acc - self._acc_filtered)
-        self._ticks += 1
+            alpha = self._acc_alpha if periods == 1 else 1.0 - (1.0 - self._acc_alpha) ** periods
+            self._acc_filtered = self._acc_filtered + alpha * (com_acc - self._acc_filtered)
+        self._ticks += periods
         soles = {f: self.anchors[i].copy() for i, f in enumerate(self.feet) if f in self.stance}
         return EstimatedState(state.t, q, v, self.stance, soles, terms, wrenches, grf, zmp, cog,
                               self._acc_filtered.copy(), self._ticks * self.period >= self.config.warmup_s,
@@ -479,23 +499,25 @@ class StateEstimator:
             q[:3] = (self.anchors[rows] - relative[rows]).sum(axis=0) * (1.0 / len(rows))
             v[:3] = R.T @ (velocity[rows].sum(axis=0) * (-1.0 / len(rows)))
 
-    def _foot_wrenches(self, terms: ModelTerms, state: RobotState, rotations: np.ndarray) -> np.ndarray:
+    def _foot_wrenches(self, terms: ModelTerms, state: RobotState, rotations: np.ndarray,
+                       periods: int = 1) -> np.ndarray:
         """Ground wrenches in each sole frame: from the ankle F/T sensors when the robot has them, else from the
         joint torques (`JointTorqueWrenchObserver`). `rotations`: the sole frames' (world from sole)."""
         if self.robot.has_ankle_ft and state.foot_wrenches is not None:
             return np.array([ground_wrench_from_ankle_ft(state.foot_wrenches[i], mass, com, rotations[i])
                              for i, (mass, com) in enumerate(self._foot_inertia)])
-        return self.observer.update(terms, state.tau, [terms.contacts[f].jacobian for f in self._sole_frames])
+        return self.observer.update(terms, state.tau, [terms.contacts[f].jacobian for f in self._sole_frames],
+                                    periods)
 
     def _update_contacts(self, wrenches: np.ndarray, positions: np.ndarray, rotations: np.ndarray,
-                         lifting: tuple[str, ...]) -> None:
+                         lifting: tuple[str, ...], periods: int = 1) -> None:
         """Loads, friction use and contacts from the wrenches; a foot that lands is anchored where it is."""
         wrench_rows = wrenches.tolist()
         normal_forces = [r[0] * w[0] + r[1] * w[1] + r[2] * w[2]   # world f_z per foot
                          for r, w in zip(rotations[:, 2, :].tolist(), wrench_rows, strict=True)]
         loads = [max(fz, 0.0) for fz in normal_forces]
         # one tick's ratio is noisy (with sensor noise the two feet's swapped from tick to tick during a slide)
-        alpha = self._friction_alpha
+        alpha = self._friction_alpha if periods == 1 else 1.0 - (1.0 - self._friction_alpha) ** periods
         self._friction_use = [use + alpha * (math.hypot(w[0], w[1]) / max(w[2], 1e-6) - use)
                               for use, w in zip(self._friction_use, wrench_rows, strict=True)]
         total = sum(loads)
