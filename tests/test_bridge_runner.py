@@ -183,3 +183,20 @@ def test_accounting_compute_lateness_and_misses(robot, tasks, cost_periods, miss
     else:
         assert report["deadline_misses"] == 0 and report["skipped_ticks"] == 0
         assert report["lateness_ms"]["max"] == pytest.approx(cost_periods * period * 1e3)
+
+
+def test_a_walk_stopped_through_the_runner_ends_at_the_next_double_support(robot, tasks):
+    runner, _, _ = make(robot, tasks, ramp_s=0.02, stop_damping_s=0.0)
+    runner.walk(6, after_s=0.0)
+    runner.stop_walking(after_s=0.1)
+    calls = []
+
+    def watch(r: Runner) -> None:
+        calls.append(r.controller.locomotion.walking)
+    report = runner.run(duration=0.2, on_tick=watch)
+    assert report["walks_started"] == 1 and report["walks_stopped"] == 1
+    # control at tick 10: the walk passed on in tick 11 (seen from tick 12; it waits for the estimator's
+    # warm-up), the stop 50 ticks later drops it before it starts (a walk under way: tests/test_locomotion.py)
+    assert calls.index(True) == 12 and calls.index(False, 12) == 62
+    with pytest.raises(ValueError, match="after_s >= 0"):
+        runner.stop_walking(-1.0)

@@ -295,6 +295,61 @@ def test_a_walk_starts_once_settled_plays_its_pattern_and_ends_standing(make, ta
     assert end.com.position[:2] == pytest.approx(middle, abs=1e-3) and np.linalg.norm(end.com.velocity) < 3e-3
 
 
+def _walk_stopped(make, stop_after_steps: int | None, n_steps: int = 8):
+    """A walk of `n_steps` (the COG on its reference), stopped in the single support after `stop_after_steps`
+    steps (None: not stopped), until it stands; (robot, locomotion, outputs)."""
+    robot, locomotion = make()
+    _run(robot, locomotion, 0, 1)
+    locomotion.walk(n_steps)
+    k, asked, outputs = 1, False, []
+    while locomotion.mode is not Mode.STAND or k < 10:
+        out = locomotion.update(robot.estimate(k * PERIOD), NO_PUSH)
+        robot.follow(out, cog=True)
+        outputs.append(out)
+        k += 1
+        if stop_after_steps is not None and not asked and out.swing is not None \
+                and locomotion.steps_taken == stop_after_steps:
+            locomotion.stop_walking()          # asked in a single support: it acts at the double support after
+            asked = True
+        assert k < 20000
+    return robot, locomotion, outputs
+
+
+def _largest_changes(outputs) -> tuple[float, float]:
+    """The largest per-tick change of the COG reference's position and of its velocity."""
+    com = np.array([o.com.position[:2] for o in outputs])
+    vel = np.array([o.com.velocity[:2] for o in outputs])
+    return tuple(float(np.linalg.norm(np.diff(a, axis=0), axis=1).max()) for a in (com, vel))
+
+
+@pytest.mark.parametrize("stop_after_steps", [0, 1, 3])
+def test_a_stop_ends_the_walk_at_its_next_double_support_with_the_closing_step_and_no_jump(make, tasks,
+                                                                                           stop_after_steps):
+    g = tasks.gait
+    robot, locomotion, outputs = _walk_stopped(make, stop_after_steps)
+    assert locomotion.steps_taken == stop_after_steps + 2     # the swing under way, then the closing step
+    assert not locomotion.walking
+    # the feet side by side at the gait's width, the COG at rest between them
+    left, right = robot.sole_centre("left"), robot.sole_centre("right")
+    assert left[0] == pytest.approx(right[0], abs=1e-4) and left[1] - right[1] == pytest.approx(g.step_width, abs=1e-4)
+    end = outputs[-1]
+    assert end.com.position[:2] == pytest.approx(0.5 * (left + right), abs=2e-3)
+    assert np.linalg.norm(end.com.velocity) < 3e-3
+    # the references move on without a jump: no per-tick change beyond the whole walk's own largest
+    _, _, whole = _walk_stopped(make, None)
+    for changed, walked in zip(_largest_changes(outputs), _largest_changes(whole), strict=True):
+        assert changed <= 1.05 * walked
+
+
+def test_a_stop_before_a_walk_starts_drops_it(make):
+    robot, locomotion = make()
+    _run(robot, locomotion, 0, 1)
+    locomotion.walk(4)
+    locomotion.stop_walking()
+    assert not locomotion.walking
+    assert all(o.mode is Mode.STAND for _, o in _run(robot, locomotion, 1, 200))
+
+
 def _walk_to(robot, locomotion, n_steps: int, swing_share: float) -> tuple[int, LocomotionOutput]:
     """Stand one tick, ask for a walk of `n_steps` and follow it (the COG on its reference) until `swing_share`
     of its first single support; returns the next tick and the last output."""

@@ -378,6 +378,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                     between_ticks=collect_young)
     if args.walk is not None:
         runner.walk(args.walk, args.after)
+    if args.stop_walk_after is not None:
+        runner.stop_walking(args.stop_walk_after)
     install_stop_signals(runner)
     quiet_gc()
     try:
@@ -595,6 +597,8 @@ def build_parser() -> argparse.ArgumentParser:
     _stream_options(run)
     run.add_argument("--walk", default=None, metavar="N", help="walk N steps along the heading, --after S into control")
     run.add_argument("--after", default="0", metavar="S", help="with --walk: seconds after control begins (default 0)")
+    run.add_argument("--stop-walk-after", default=None, metavar="S",
+                     help="end the walk at its next double support S seconds after control begins")
     run.set_defaults(func=cmd_run)
 
     sim_robot = sub.add_parser("sim-robot", help="the MuJoCo world as a robot on a joint stream, in real time")
@@ -851,6 +855,8 @@ def validate_args(args: argparse.Namespace) -> argparse.Namespace:
             if args.walk is not None:
                 c.integer("walk", 1, MAX_STEPS)
             c.number("after", "seconds, a number >= 0", lambda x: x >= 0.0)
+            if args.stop_walk_after is not None:
+                c.number("stop_walk_after", "seconds, a number >= 0", lambda x: x >= 0.0)
         else:
             c.integer("seed", 0, MAX_SEED)
             duration = c.number("push_duration", "seconds, a number > 0", lambda x: x > 0.0)

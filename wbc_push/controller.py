@@ -124,6 +124,10 @@ class PushRecoveryController:
         """Walk `n_steps` steps forward (along the robot's heading) with the task file's gait, then stop."""
         self.locomotion.walk(n_steps)
 
+    def stop_walking(self) -> None:
+        """End the walk at its next double support with a closing step, then stand (`Locomotion.stop_walking`)."""
+        self.locomotion.stop_walking()
+
     def step(self, state: RobotState) -> JointCommand:
         """One control tick: sensor readings in, a joint command within the limits out; it never raises.
         Whatever goes wrong (bad input, a failed QP, a bug inside) gives the safe command, counted in `stats`,

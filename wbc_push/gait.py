@@ -349,6 +349,31 @@ class StepAdjustment:
         return c, w * (1.0 - c), w * w * (c - 1.0), 1.0
 
 
+@dataclass(frozen=True)
+class PatternBlend:
+    """The COG and ZMP references move from the `old` pattern's to the new one's over [t0, t1] (pattern time)
+    by a quintic s(τ), τ = (t − t0) / (t1 − t0): r = r_old + s (r_new − r_old), differentiated as such
+    (ṙ = ṙ_old + s (ṙ_new − ṙ_old) + ṡ (r_new − r_old), and r̈ likewise): no jump in position, velocity or
+    acceleration when the rest of a walk is planned anew (`GaitPlayer.replace_pattern`)."""
+
+    old: WalkingPattern
+    t0: float
+    t1: float
+
+    def mix(self, tr: float, k: int, new: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+        """(c, ċ, c̈, p, ṗ) at pattern time `tr` (sample `k`) from the new pattern's `new`, blended."""
+        o = self.old
+        j = min(k, len(o.times) - 1)
+        c0, v0, a0, p0, r0 = o.com[j], o.com_velocity[j], o.com_acceleration[j], o.zmp[j], o.zmp_rate[j]
+        c1, v1, a1, p1, r1 = new
+        span = self.t1 - self.t0
+        s, ds, dds = quintic_blend(min(max((tr - self.t0) / span, 0.0), 1.0))
+        ds, dds = ds / span, dds / (span * span)
+        return (c0 + s * (c1 - c0), v0 + s * (v1 - v0) + ds * (c1 - c0),
+                a0 + s * (a1 - a0) + 2.0 * ds * (v1 - v0) + dds * (c1 - c0),
+                p0 + s * (p1 - p0), r0 + s * (r1 - r0) + ds * (p1 - p0))
+
+
 class GaitPlayer:
     """Plays a `WalkingPattern` from time `t0`; `sole_offsets` maps each foot's sole centre to its sole frame."""
 
@@ -358,6 +383,7 @@ class GaitPlayer:
         self.swing_height = swing_height
         self.shift: WalkShift | None = None
         self.adjustments: list[StepAdjustment] = []
+        self.blend: PatternBlend | None = None
         # the last reference per `shifted`, with what it was computed from: a tick asks for the same one
         # several times (following the pattern, judging a push, the step adjustment)
         self._last: dict[bool, tuple[float, WalkShift | None, int, GaitReference]] = {}
@@ -404,6 +430,15 @@ class GaitPlayer:
                 self.shift = WalkShift(i, tr, end, np.asarray(delta, float))
                 return self.shift
         return None
+
+    def replace_pattern(self, t: float, pattern: WalkingPattern, blend_time: float) -> None:
+        """Play `pattern` (on the same time base, the same up to `t`: the rest of the walk planned anew) from
+        `t` on, its COG and ZMP references blended in from the old ones over `blend_time` (`PatternBlend`).
+        The shift and the adjustments made so far stay, on the new pattern's phases of the same index."""
+        tr = t - self.t0
+        self.blend = PatternBlend(self.pattern, tr, tr + max(blend_time, 1e-6))
+        self.pattern = pattern
+        self._last.clear()
 
     def _blend(self, tr: float) -> tuple[float, float, float]:
         sh = self.shift
@@ -462,6 +497,9 @@ class GaitPlayer:
         stance = ("left", "right") if finished else phase.stance
         com, com_velocity, com_acceleration = p.com[k], p.com_velocity[k], p.com_acceleration[k]
         zmp, zmp_rate = p.zmp[k], p.zmp_rate[k]
+        if self.blend is not None and tr < self.blend.t1:
+            com, com_velocity, com_acceleration, zmp, zmp_rate = self.blend.mix(
+                tr, k, (com, com_velocity, com_acceleration, zmp, zmp_rate))
         if shifted and self.shift is not None:
             com, com_velocity = com + r * delta, com_velocity + dr * delta
             com_acceleration = com_acceleration + ddr * delta

@@ -1,6 +1,7 @@
 """Locomotion: every walking and stepping decision of the controller, as one explicit mode machine.
 
     STAND ──walk request──> WALK ──pattern ends──> STAND (or, off the walk's goal, WALK on to it once)
+    WALK ──stop request, at the next double support──> WALK (the closing step only) ──> STAND
     WALK ──push the pattern's footstep does not catch──> CAPTURE_STEP (the rest of the walk is kept)
     STAND / SETTLE / RESUME ──capture point outside the support──> CAPTURE_STEP
     STAND / SETTLE / RESUME ──long or wide stance after a capture step──> FAR_FOOT_STEP
@@ -29,8 +30,10 @@ from wbc_push.capturability import convex_hull, polygon_halfplanes
 from wbc_push.cmp import PushState
 from wbc_push.estimation import EstimatedState
 from wbc_push.gait import (
+    Footstep,
     GaitParameters,
     GaitPlayer,
+    WalkingPattern,
     plan_footsteps,
     steps_to_goal,
     swing_trajectory,
@@ -113,6 +116,18 @@ class Debounce:
         return t - self.since >= self.duration - 1e-9
 
 
+@dataclass(frozen=True)
+class WalkPlan:
+    """What a walk's pattern is made from: the sole centres at its start (world x, y), its footsteps, the
+    gait, and the COG it started from."""
+
+    left: np.ndarray
+    right: np.ndarray
+    steps: tuple[Footstep, ...]
+    params: GaitParameters
+    start_com: np.ndarray
+
+
 class Locomotion:
     """The locomotion stage (see the module docstring). `walk(n)` asks for a walk of n steps; it starts from
     a standing mode once the estimate has settled with both feet on the ground."""
@@ -158,6 +173,8 @@ class Locomotion:
         self._walk_goal: np.ndarray | None = None   # where the asked-for walk brings the COG to rest (world x, y)
         self._resuming = False                      # the walk to start is the rest of an interrupted one
         self._goal_corrected = False                # this walk has stepped on to its goal once already
+        self._walk_plan: WalkPlan | None = None     # what the walk playing was planned from
+        self._stop_request = False                  # stop the walk at its next double support
 
     def walk(self, n_steps: int) -> None:
         """Walk `n_steps` steps forward (along the heading) with the task file's gait, then stop."""
@@ -165,6 +182,13 @@ class Locomotion:
             raise ValueError(f"need at least one step, got {n_steps}")
         self.walk_request = n_steps
         self._resuming, self._goal_corrected = False, False
+
+    def stop_walking(self) -> None:
+        """End the walk at its next double support: from there the trailing foot's closing step brings it
+        beside the leading one, and the robot stands. A walk asked for and not started yet, or the rest of
+        one a capture step interrupted, is dropped. Nothing to stop: nothing happens."""
+        self.walk_request, self._resume_steps = None, 0
+        self._stop_request = self.gait is not None
 
     @property
     def walking(self) -> bool:
@@ -241,14 +265,13 @@ class Locomotion:
                                heading=self._heading[:2, :2], centre_line=centre_line)
         if not self._resuming:
             self._walk_goal = 0.5 * (steps[-1].position + steps[-2].position)
-        pattern = walking_pattern(centres["left"], centres["right"], steps, params, self.period,
-                                  g.initial_double_support, g.final_double_support, g.initial_hold,
-                                  start_com=est.com[:2], final_hold=g.final_hold)
-        self.gait = GaitPlayer(pattern, est.t, self._steps.sole_offsets, g.swing_height)
+        self._walk_plan = WalkPlan(centres["left"], centres["right"], tuple(steps), params, est.com[:2].copy())
+        self.gait = GaitPlayer(self._pattern(self._walk_plan), est.t, self._steps.sole_offsets, g.swing_height)
         self._landed = None
         self._extension_since, self._extension_recorded = None, False
         self._walk_steps_total = n_steps
         self._steps_before_walk = self.steps_taken
+        self._stop_request = False
         self._walking_trigger.since = None
         self.walk_request, self._resuming = None, False
         self.mode = Mode.WALK
@@ -261,6 +284,9 @@ class Locomotion:
             self._swinging = None
             return None, None
         ref = self.gait.reference(est.t)
+        if self._stop_request and ref.swing is None and not ref.finished:
+            self._stop_at_double_support(est, ref.steps_done)
+            ref = self.gait.reference(est.t)
         if self._swinging is not None and ref.swing != self._swinging[0]:
             self._correct_landing(est, *self._swinging)
             ref = self.gait.reference(est.t)
@@ -277,6 +303,37 @@ class Locomotion:
             self.mode = Mode.STAND
             self._step_on_to_goal(est)
         return ref.zmp_rate, ref.zmp
+
+    def _pattern(self, plan: WalkPlan) -> WalkingPattern:
+        g = self.gait_config
+        return walking_pattern(plan.left, plan.right, list(plan.steps), plan.params, self.period,
+                               g.initial_double_support, g.final_double_support, g.initial_hold,
+                               start_com=plan.start_com, final_hold=g.final_hold)
+
+    def _stop_at_double_support(self, est: EstimatedState, steps_done: int) -> None:
+        """The walk's double support after `steps_done` steps: the rest of the walk becomes the closing step
+        (the foot that was to step next lands beside the other), planned on the walk's own time base and
+        blended in over the double support and that step (`GaitPlayer.replace_pattern`); the walk's goal
+        becomes the middle of the closing stance."""
+        self._stop_request = False
+        plan = self._walk_plan
+        if plan is None or steps_done + 1 >= len(plan.steps):   # the closing step is next, or under way
+            return
+        side = plan.steps[steps_done].side
+        if steps_done == 0:
+            leading = plan.left if side == "right" else plan.right
+        else:
+            leading = plan.steps[steps_done - 1].position
+        # the closing foot a step width to its own side of the leading one, the goal half of that
+        across = self._heading[:2, 1] * (plan.params.step_width if side == "left" else -plan.params.step_width)
+        leading = np.asarray(leading, float)[:2]
+        steps = (*plan.steps[:steps_done], Footstep(side, leading + across))
+        self._walk_plan = dataclasses.replace(plan, steps=steps)
+        g = self.gait_config
+        self.gait.replace_pattern(est.t, self._pattern(self._walk_plan), g.double_support + g.single_support)
+        self._walk_goal = leading + 0.5 * across
+        self._walk_steps_total = steps_done + 1
+        self._goal_corrected = True
 
     def _step_on_to_goal(self, est: EstimatedState) -> None:
         """A walk just ended with the feet's middle more than `goal_tolerance_m` from the walk's goal (a side

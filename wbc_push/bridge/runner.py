@@ -22,6 +22,8 @@ start and kept in `changes`. The accounting (`accounting.Accounting`) is per tic
 
 Walking (`walk(n, after_s)`): `after_s` seconds after the runner first reaches control (or after the call,
 when it is already there), `controller.walk(n)`: n steps along the robot's heading, ending in double support.
+`stop_walking(after_s)`, timed the same way: `controller.stop_walking()`, the walk ends at its next double
+support with a closing step.
 """
 
 from __future__ import annotations
@@ -86,6 +88,16 @@ class RunnerCounters:
     ramps: int = 0
     escalations: dict[str, int] = field(default_factory=dict)
     walks_started: int = 0
+    walks_stopped: int = 0        # stop requests passed to the controller
+
+
+@dataclass
+class WalkOrder:
+    """A walk of `steps` (None: stop walking) `after_s` after control begins; `due` on the clock once known."""
+
+    steps: int | None
+    after_s: float
+    due: float | None = None
 
 
 class Runner:
@@ -115,17 +127,24 @@ class Runner:
         self._safe_since: float | None = None
         self._last_command: JointCommand | None = None
         self._last_answers = -1
-        self._walk: tuple[int, float] | None = None  # (steps, seconds after control) asked for, not yet started
-        self._walk_at: float | None = None
+        self._orders: list[WalkOrder] = []     # walking orders not yet passed on to the controller
 
     # --- the API --------------------------------------------------------------------------------------------
     def walk(self, n_steps: int, after_s: float = 0.0) -> None:
         """Walk `n_steps` along the heading, `after_s` after control begins (or after now, if it has)."""
         if n_steps < 1 or not after_s >= 0.0:
             raise ValueError(f"walk: n_steps >= 1 and after_s >= 0 (got {n_steps}, {after_s})")
-        self._walk = (int(n_steps), float(after_s))
-        if self.mode is Mode.CONTROL and self._t0 is not None:
-            self._walk_at = self.clock.now() + after_s
+        self._order(int(n_steps), float(after_s))
+
+    def stop_walking(self, after_s: float = 0.0) -> None:
+        """End the walk at its next double support, `after_s` after control begins (or after now, if it has)."""
+        if not after_s >= 0.0:
+            raise ValueError(f"stop_walking: after_s >= 0 (got {after_s})")
+        self._order(None, float(after_s))
+
+    def _order(self, steps: int | None, after_s: float) -> None:
+        due = self.clock.now() + after_s if self.mode is Mode.CONTROL and self._t0 is not None else None
+        self._orders.append(WalkOrder(steps, after_s, due))
 
     def request_stop(self, reason: str = "stop requested") -> None:
         """Damping for `stop_damping_s`, then `run` returns (safe to call from a signal handler)."""
@@ -271,16 +290,28 @@ class Runner:
                                    cfg.ramp_torque_start)
             if alpha >= 1.0 - 1e-9:     # (a ramp of whole periods ends on its last tick)
                 self._change(now, Mode.CONTROL, f"ramp of {self._ramp_s:g} s done")
-                if self._walk is not None and self._walk_at is None:
-                    self._walk_at = now + self._walk[1]
-        elif self._walk is not None and self._walk_at is not None and now >= self._walk_at:
-            steps = self._walk[0]
-            self._walk, self._walk_at = None, None
-            self.controller.walk(steps)
-            self.counters.walks_started += 1
-            log.info("t=%.3f s: walk of %d steps", now - (self._t0 or now), steps)
+                for order in self._orders:
+                    if order.due is None:
+                        order.due = now + order.after_s
+        elif self._orders:
+            self._pass_orders(now)
         self._send(command, sample.sequence)
         return sample.stamp
+
+    def _pass_orders(self, now: float) -> None:
+        """The walking orders that are due, in the order they were given."""
+        due = [o for o in self._orders if o.due is not None and now >= o.due]
+        for order in sorted(due, key=lambda o: o.due):
+            self._orders.remove(order)
+            steps = order.steps
+            if steps is None:
+                self.controller.stop_walking()
+                self.counters.walks_stopped += 1
+                log.info("t=%.3f s: stop walking at the next double support", now - (self._t0 or now))
+            else:
+                self.controller.walk(steps)
+                self.counters.walks_started += 1
+                log.info("t=%.3f s: walk of %d steps", now - (self._t0 or now), steps)
 
     # --- the report -----------------------------------------------------------------------------------------
     def report(self) -> dict:
@@ -293,7 +324,7 @@ class Runner:
             "accounting": self.accounting.as_dict(),
             "commands_sent": c.commands_sent, "resent_commands": c.resent_commands,
             "damping_commands": c.damping_commands, "ramps": c.ramps, "escalations": dict(c.escalations),
-            "walks_started": c.walks_started,
+            "walks_started": c.walks_started, "walks_stopped": c.walks_stopped,
             "controller": {"ticks": stats.ticks, "qp_failures": stats.qp_failures,
                            "invalid_inputs": stats.invalid_inputs, "stale_inputs": stats.stale_inputs,
                            "stream_interruptions": stats.stream_interruptions,
