@@ -1,0 +1,128 @@
+"""Records `tick_reference.npz` for tests/test_kernels.py: a short closed loop's sensor samples and what the
+controller made of them, to check that a rewrite of the tick's arithmetic (compiled kernels, fewer model
+calls) gives the same numbers.
+
+The loop: the G1 with the task file's sensor noise (seed 3) stands, is pushed at the pelvis (0.2 m/s, 45°,
+from 0.22 s for 0.08 s), and is asked at tick 200 to walk two steps with a short start (initial hold 0.1 s,
+initial double support 0.3 s: the first single support starts near tick 400). Stored:
+
+- every tick's `RobotState` (the inputs: replayed into a new controller they give the same ticks);
+- every third tick the estimator's outputs (q, v, foot wrenches, ZMP, COG state, ground force, filtered IMU
+  acceleration, stance) and the QP's answer (accelerations, torques, the command);
+- at a few ticks (double and single support) the whole QP problem as built.
+
+The estimator and the QP problem depend only on the samples (not on earlier QP answers): a replay must give
+them to rounding. The QP's answer depends on the warm start too: to the solver's tolerance.
+
+    .venv/bin/python tests/data/make_tick_reference.py
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from wbc_push.controller import PushRecoveryController
+from wbc_push.robot import RobotSpec, load_robot
+from wbc_push.sim.simulation import Simulation
+from wbc_push.taskfile import TaskConfig, load_tasks
+from wbc_push.types import PushSpec, RobotState
+
+OUT = Path(__file__).with_name("tick_reference.npz")
+FEET = ("left", "right")
+TICKS = 660
+WALK_TICK = 200
+EVERY = 3
+PROBLEM_TICKS = (150, 260, 450, 600)
+STATE_FIELDS = ("q", "dq", "tau", "imu_quat", "imu_gyro", "imu_acc")
+PROBLEM_FIELDS = ("H", "g", "A", "b", "C", "lower", "upper", "lb", "ub")
+
+
+def tasks_of_reference() -> TaskConfig:
+    """The default task file with the short walk start."""
+    tasks = load_tasks("default")
+    gait = dataclasses.replace(tasks.gait, initial_hold=0.1, initial_double_support=0.3)
+    return dataclasses.replace(tasks, controller=dataclasses.replace(tasks.controller, gait=gait))
+
+
+def controller_of_reference(robot: RobotSpec, tasks: TaskConfig, period: float) -> PushRecoveryController:
+    """A new controller whose QP keeps a copy of the problems it builds at `PROBLEM_TICKS` (`problems`)."""
+    ctrl = PushRecoveryController(robot, tasks.controller, period)
+    build = ctrl.qp.build
+    ctrl.problems = {}
+
+    def recording_build(terms, stance):
+        problem = build(terms, stance)
+        tick = ctrl.stats.ticks - 1
+        if tick in PROBLEM_TICKS:
+            ctrl.problems[tick] = {k: np.array(getattr(problem, k)) for k in PROBLEM_FIELDS}
+        return problem
+
+    ctrl.qp.build = recording_build
+    return ctrl
+
+
+def outputs(ctrl: PushRecoveryController, command) -> dict[str, np.ndarray]:
+    """What one tick made of its sample (see the module docstring)."""
+    info = ctrl.last_info
+    est, sol = info.estimate, info.solution
+    return {"est_q": est.q, "est_v": est.v, "foot_wrenches": est.foot_wrenches, "zmp_measured": est.zmp_measured,
+            "cog": est.cog, "grf": est.grf, "com_acceleration": est.com_acceleration,
+            "est_stance": np.array([f in est.stance for f in FEET]),
+            "qp_stance": np.array([f in info.references.stance for f in FEET]),
+            "qp_acceleration": sol.acceleration, "qp_tau": sol.tau,
+            "command": np.array([command.q, command.dq, command.tau])}
+
+
+def replay(states: list[RobotState], robot: RobotSpec, tasks: TaskConfig, period: float
+           ) -> tuple[dict[str, np.ndarray], dict[int, dict[str, np.ndarray]]]:
+    """The samples through a new controller (the walk asked for at `WALK_TICK`): every `EVERY`-th tick's
+    outputs stacked, and the problems built at `PROBLEM_TICKS`."""
+    ctrl = controller_of_reference(robot, tasks, period)
+    rows = []
+    for k, state in enumerate(states):
+        if k == WALK_TICK:
+            ctrl.walk(2)
+        command = ctrl.step(state)
+        if k % EVERY == 0:
+            rows.append(outputs(ctrl, command))
+    assert ctrl.stats.qp_failures == 0 and not ctrl.stats.failure_reasons, ctrl.stats
+    return {key: np.array([row[key] for row in rows]) for key in rows[0]}, ctrl.problems
+
+
+def states_of(data: dict[str, np.ndarray]) -> list[RobotState]:
+    """The stored samples as `RobotState`s."""
+    return [RobotState(float(data["t"][k]), *(data[f][k] for f in STATE_FIELDS)) for k in range(len(data["t"]))]
+
+
+def record(robot: RobotSpec, tasks: TaskConfig) -> dict[str, np.ndarray]:
+    sim = Simulation(robot, tasks.sim, seed=3, noise=True)
+    sim.add_push(PushSpec.from_delta_v("pelvis", 45.0, 0.2, robot.total_mass, 0.22, 0.08))
+    ctrl = PushRecoveryController(robot, tasks.controller, sim.control_period)
+    states = []
+    for k in range(TICKS):
+        if k == WALK_TICK:
+            ctrl.walk(2)
+        state = sim.read_state()
+        states.append(state)
+        sim.apply(ctrl.step(state))
+        sim.step()
+    assert not sim.fallen(tasks.trial)
+    data = {"t": np.array([s.t for s in states]), "period": np.array(sim.control_period)}
+    data.update({f: np.array([getattr(s, f) for s in states]) for f in STATE_FIELDS})
+    stacked, problems = replay(states, robot, tasks, sim.control_period)
+    data.update(stacked)
+    for tick, problem in problems.items():
+        data.update({f"problem{tick}_{k}": v for k, v in problem.items()})
+    return data
+
+
+if __name__ == "__main__":
+    g1, tasks = load_robot("g1"), tasks_of_reference()
+    arrays = record(g1, tasks)
+    np.savez_compressed(OUT, **arrays)
+    single = arrays["qp_stance"].sum(axis=1) == 1
+    print(f"{OUT}: {len(arrays['t'])} ticks, {int(single.sum()) * EVERY} in single support, "
+          f"{OUT.stat().st_size} bytes")

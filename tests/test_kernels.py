@@ -1,0 +1,70 @@
+"""The tick's arithmetic against the outputs of the code before its kernels (tests/data/tick_reference.npz, made
+by tests/data/make_tick_reference.py from a closed loop with sensor noise, a push and two walking steps).
+
+The stored samples replayed into a new controller must give the estimator's outputs and the QP problems to
+1e-10 (they depend on the samples only), and the QP's answers to the solver's tolerance (they also depend on
+the warm start)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wbc_push.robot import load_robot
+
+DATA = Path(__file__).parent / "data"
+ESTIMATOR_KEYS = ("est_q", "est_v", "foot_wrenches", "zmp_measured", "cog", "grf", "com_acceleration")
+EXACT = {"rtol": 1e-10, "atol": 1e-10}
+
+
+def _reference_module():
+    spec = importlib.util.spec_from_file_location("make_tick_reference", DATA / "make_tick_reference.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def replayed():
+    ref = _reference_module()
+    with np.load(DATA / "tick_reference.npz") as stored:
+        data = dict(stored)
+    stacked, problems = ref.replay(ref.states_of(data), load_robot("g1"), ref.tasks_of_reference(),
+                                   float(data["period"]))
+    return ref, data, stacked, problems
+
+
+def test_the_reference_covers_double_and_single_support(replayed):
+    _, data, _, _ = replayed
+    feet = data["qp_stance"].sum(axis=1)
+    assert (feet == 2).sum() > 50 and (feet == 1).sum() > 50
+
+
+@pytest.mark.parametrize("key", ESTIMATOR_KEYS)
+def test_estimator_outputs_match_the_reference(replayed, key):
+    _, data, stacked, _ = replayed
+    np.testing.assert_allclose(stacked[key], data[key], **EXACT)
+
+
+def test_contacts_match_the_reference(replayed):
+    _, data, stacked, _ = replayed
+    np.testing.assert_array_equal(stacked["est_stance"], data["est_stance"])
+    np.testing.assert_array_equal(stacked["qp_stance"], data["qp_stance"])
+
+
+def test_qp_problems_match_the_reference(replayed):
+    ref, data, _, problems = replayed
+    assert sorted(problems) == list(ref.PROBLEM_TICKS)
+    for tick, problem in problems.items():
+        for field in ref.PROBLEM_FIELDS:
+            stored = data[f"problem{tick}_{field}"]
+            np.testing.assert_allclose(problem[field], stored, **EXACT, err_msg=f"tick {tick}: {field}")
+
+
+def test_qp_answers_match_the_reference_to_the_solver_tolerance(replayed):
+    _, data, stacked, _ = replayed
+    for key in ("qp_acceleration", "qp_tau", "command"):
+        np.testing.assert_allclose(stacked[key], data[key], rtol=1e-5, atol=1e-5, err_msg=key)
