@@ -1,18 +1,19 @@
 """Per-tick cost of our whole-body controller against PlaCo's `DynamicsSolver`, in one process.
 
-Measured (wall clock, `time.perf_counter`, after an untimed warm-up):
+Measured (wall clock, `time.perf_counter`), our tick and PlaCo's in turns in one process, tick by tick (who
+goes first alternates), so that whatever the machine does to one it does to the other:
 
-1. ``step``: `PushRecoveryController.step(state)` on the standing robot, in closed loop with the MuJoCo
-   simulation (read state -> step -> apply -> simulate one control period). Only `step()` is timed; it
-   covers the estimator, the model terms (kinematics, Jacobians, mass matrix, bias forces), building the
-   QP and solving it.
+1. ``step``: `PushRecoveryController.step(state)` in closed loop with the MuJoCo simulation (read state ->
+   step -> apply -> simulate one control period). Only `step()` is timed; it covers the input checks, the
+   estimator, the model terms (kinematics, Jacobians, mass matrix, bias forces), push sensing, the regulator,
+   locomotion, building the QP, solving it and the command. Its ``qp_layer`` is the model terms + QP build +
+   QP solve (what PlaCo's solve does), and each stage (`wbc_push.controller.STAGES`) is reported.
 2. ``placo``: PlaCo's peer on the same URDF in the same nominal standing posture, with the same problem as
    far as PlaCo's dynamics API can express it: both soles as unilateral planar contacts (friction cone,
    CoP rectangle inside the sole polygon shrunk by the CoP margin), CoM task, torso and pelvis orientation
-   tasks, posture task, torque limits (scaled like ours), joint position and velocity limits. The timed
-   tick is `robot.update_kinematics()` + `solver.solve(True)`: `solve()` reads the kinematics but does not
-   update them itself, while our `step()` computes its own, so both figures cover "state in -> torques
-   out". `solve(True)` integrates PlaCo's own robot state over one control period, which is how PlaCo's
+   tasks, posture task, torque limits (scaled like ours), joint position and velocity limits. Its tick is
+   `robot.update_kinematics()` + `solver.solve(True)`, both timed apart; `ratio` is our step against the
+   solve alone. `solve(True)` integrates PlaCo's own robot state over one control period, which is how PlaCo's
    dynamics examples run a control loop (``--placo-mode frozen`` instead resets the state to the standing
    posture before every tick, untimed, and calls `solve(False)`).
 
@@ -21,9 +22,10 @@ both solvers see the same numbers. Known differences: PlaCo has no angular-momen
 solver (ours has one, 3 rows), no minimum normal force or torsion bound in its planar contact, and it
 regularises torques (``torque_cost``) where we regularise accelerations and wrenches.
 
-3. ``walking_single_support``: the same `step()` while the robot walks (task file gait), split into its
-   stages (`wbc_push.controller.STAGES`: model terms, estimator, push sensing, regulator, locomotion, QP build, QP
-   solve, QP finish), medians over the single-support ticks.
+Cases: ``standing`` (after `--warmup` untimed pairs), ``walking_single_support`` (the robot walks the task
+file's gait after the trial's settle time; only its single-support ticks count, each beside the PlaCo solve
+timed with it). ``cold_start``: importing the controller's modules (the compiled kernels are loaded from their
+cache, or compiled, then), a new controller's construction, its first and second `step()`.
 
     .venv/bin/python benchmarks/tick.py --robot g1 [--ticks N] [--walk-steps N] [--json]
 """
@@ -34,11 +36,13 @@ import argparse
 import contextlib
 import importlib.metadata
 import json
+import math
 import os
+import subprocess
 import sys
 import time
 import xml.etree.ElementTree as ET
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -51,7 +55,7 @@ try:
 except MissingExtraError as exc:
     raise SystemExit(str(exc)) from None
 
-from wbc_push.controller import STAGES, PushRecoveryController
+from wbc_push.controller import QP_LAYER, STAGES, PushRecoveryController
 from wbc_push.estimation import yaw_rotation
 from wbc_push.locomotion import Mode
 from wbc_push.robot import RobotSpec, load_robot, standing_configuration
@@ -100,64 +104,36 @@ def stdout_to_stderr() -> Iterator[None]:
 
 # --- our controller ---------------------------------------------------------------------------------
 
-def timed_tick(sim: Simulation, ctrl: PushRecoveryController) -> float:
-    """One closed-loop control period; returns the seconds `ctrl.step` took (only it is timed)."""
-    state = sim.read_state()
-    t0 = time.perf_counter()
-    cmd = ctrl.step(state)
-    dt = time.perf_counter() - t0
-    sim.apply(cmd)
-    sim.step()
-    return dt
+class OurLoop:
+    """Our controller in closed loop with MuJoCo; `tick()` runs one control period and times `step()` only."""
+
+    def __init__(self, robot: RobotSpec, tasks: TaskConfig) -> None:
+        self.tasks = tasks
+        self.sim = Simulation(robot, tasks.sim)
+        start = time.perf_counter()
+        self.ctrl = PushRecoveryController(robot, tasks.controller, self.sim.control_period)
+        self.init_s = time.perf_counter() - start
+
+    def tick(self) -> float:
+        sim = self.sim
+        state = sim.read_state()
+        t0 = time.perf_counter()
+        cmd = self.ctrl.step(state)
+        dt = time.perf_counter() - t0
+        sim.apply(cmd)
+        sim.step()
+        return dt
 
 
-def measure_controller(robot: RobotSpec, tasks: TaskConfig, ticks: int, warmup: int) -> Timing:
-    """Closed loop with MuJoCo; time `PushRecoveryController.step` only."""
-    sim = Simulation(robot, tasks.sim)
-    ctrl = PushRecoveryController(robot, tasks.controller, sim.control_period)
-    timing = Timing()
-    for i in range(warmup + ticks):
-        dt = timed_tick(sim, ctrl)
-        if i < warmup:
-            continue
-        timing.total.append(dt)
-        info = ctrl.last_info
-        if info is not None and info.solution is not None:
-            timing.add_part("qp_build", info.solution.build_time_s)
-            timing.add_part("qp_solve", info.solution.solve_time_s)
-    timing.failures = ctrl.stats.qp_failures
-    timing.extra = {
-        "control_period_s": sim.control_period,
-        "fallen": bool(sim.fallen(tasks.trial)),
-        "safe_commands": int(sum(ctrl.stats.failure_reasons.values())),
-    }
-    return timing
+def add_stages(timing: Timing, info: Any) -> None:
+    """A tick's stage times (`controller.STAGES`) and the QP layer (model terms + QP build + QP solve)."""
+    for name in STAGES:
+        timing.add_part(name, info.stage_times.get(name, 0.0))
+    timing.add_part("qp_layer", sum(info.stage_times.get(name, 0.0) for name in QP_LAYER))
 
 
-def measure_walking_stages(robot: RobotSpec, tasks: TaskConfig, ticks: int, steps: int) -> Timing:
-    """Closed loop, walking `steps` steps with the task file's gait after the trial's settle time; per-stage
-    times (`controller.STAGES`) of the ticks in single support, up to `ticks` of them."""
-    sim = Simulation(robot, tasks.sim)
-    ctrl = PushRecoveryController(robot, tasks.controller, sim.control_period)
-    timing = Timing()
-    g = tasks.gait
-    walk_time = (g.initial_hold + g.initial_double_support + (steps + 1) * (g.single_support + g.double_support)
-                 + g.final_double_support)
-    requested = False
-    while sim.time < tasks.trial.settle + walk_time and len(timing.total) < ticks:
-        if not requested and sim.time >= tasks.trial.settle:
-            ctrl.walk(steps)
-            requested = True
-        dt = timed_tick(sim, ctrl)
-        info = ctrl.last_info
-        if info is None or info.locomotion.mode is not Mode.WALK or len(info.references.stance) != 1:
-            continue
-        timing.total.append(dt)
-        for name in STAGES:
-            timing.add_part(name, info.stage_times.get(name, 0.0))
-    timing.failures = ctrl.stats.qp_failures
-    timing.extra = {"fallen": bool(sim.fallen(tasks.trial)), "steps_taken": ctrl.locomotion.steps_taken}
-    return timing
+def in_single_support_walk(info: Any) -> bool:
+    return info is not None and info.locomotion.mode is Mode.WALK and len(info.references.stance) == 1
 
 
 # --- PlaCo ------------------------------------------------------------------------------------------
@@ -267,122 +243,150 @@ def build_placo(robot: RobotSpec, tasks: TaskConfig, dt: float) -> PlacoSetup:
     return PlacoSetup(wrapper, solver, contacts, q0)
 
 
-def measure_placo(setup: PlacoSetup, ticks: int, warmup: int, mode: str) -> Timing:
-    """Time `update_kinematics()` + `solve()` per tick; see the module docstring for the two modes."""
-    wrapper, solver = setup.robot, setup.solver
-    integrate = mode == "integrate"
-    qd0 = np.zeros(wrapper.model.nv)
-    timing = Timing()
-    weight = setup.robot.total_mass() * 9.81
-    worst_support = 0.0
-    for i in range(warmup + ticks):
-        if not integrate:
-            wrapper.state.q = setup.q_standing
-            wrapper.state.qd = qd0
+class PlacoLoop:
+    """PlaCo's tick: `update_kinematics()` + `solve()`, timed apart; see the module docstring for the modes."""
+
+    def __init__(self, setup: PlacoSetup, mode: str) -> None:
+        self.setup, self.integrate = setup, mode == "integrate"
+        self.qd0 = np.zeros(setup.robot.model.nv)
+        self.weight = setup.robot.total_mass() * 9.81
+        self.worst_support = 0.0
+
+    def tick(self) -> tuple[float, float, bool]:
+        """(update_kinematics s, solve s, success)."""
+        wrapper, solver = self.setup.robot, self.setup.solver
+        if not self.integrate:
+            wrapper.state.q = self.setup.q_standing
+            wrapper.state.qd = self.qd0
         t0 = time.perf_counter()
         wrapper.update_kinematics()
         t1 = time.perf_counter()
-        result = solver.solve(integrate)
+        result = solver.solve(self.integrate)
         t2 = time.perf_counter()
-        if i < warmup:
-            continue
-        timing.total.append(t2 - t0)
-        timing.add_part("update_kinematics", t1 - t0)
-        timing.add_part("solve", t2 - t1)
-        if not result.success:
-            timing.failures += 1
-        else:
-            fz = sum(float(c.wrench[2]) for c in setup.contacts)
-            worst_support = max(worst_support, abs(fz - weight) / weight)
-    timing.extra = {
-        "max_joint_drift_rad": float(np.max(np.abs(wrapper.state.q[7:] - setup.q_standing[7:]))),
-        "max_support_force_error": worst_support,  # |Σ f_z − m g| / (m g): the answer is a standing one
-    }
-    return timing
+        if result.success:
+            fz = sum(float(c.wrench[2]) for c in self.setup.contacts)
+            self.worst_support = max(self.worst_support, abs(fz - self.weight) / self.weight)
+        return t1 - t0, t2 - t1, bool(result.success)
+
+    def extra(self) -> dict[str, float]:
+        return {"max_joint_drift_rad": float(np.max(np.abs(self.setup.robot.state.q[7:] - self.setup.q_standing[7:]))),
+                "max_support_force_error": self.worst_support}   # |Σ f_z − m g| / (m g): the answer is a standing one
+
+
+def add_placo(timing: Timing, sample: tuple[float, float, bool]) -> None:
+    kinematics, solve, ok = sample
+    timing.total.append(solve)
+    timing.add_part("update_kinematics", kinematics)
+    timing.add_part("tick", kinematics + solve)
+    timing.failures += not ok
+
+
+def interleaved(ours: OurLoop, peer: PlacoLoop, ticks: int, warmup: int, keep: Callable[[Any], bool],
+                limit_s: float = math.inf) -> tuple[Timing, Timing]:
+    """Our tick and PlaCo's, one after the other, in turns (who goes first alternates), so that what the machine
+    does to one it does to both. A pair counts when `keep(ours.ctrl.last_info)` after the `warmup` first pairs;
+    it stops at `ticks` counted pairs or at `limit_s` of simulated time."""
+    mine, theirs = Timing(), Timing()
+    pair = 0
+    with stdout_to_stderr():
+        while len(mine.total) < ticks and ours.sim.time < limit_s:
+            if pair % 2 == 0:
+                step = ours.tick()
+                placo = peer.tick()
+            else:
+                placo = peer.tick()
+                step = ours.tick()
+            pair += 1
+            info = ours.ctrl.last_info
+            if pair <= warmup or not keep(info):
+                continue
+            mine.total.append(step)
+            add_stages(mine, info)
+            add_placo(theirs, placo)
+    mine.failures = ours.ctrl.stats.qp_failures
+    mine.extra = {"control_period_s": ours.sim.control_period, "fallen": bool(ours.sim.fallen(ours.tasks.trial)),
+                  "safe_commands": int(sum(ours.ctrl.stats.failure_reasons.values())),
+                  "steps_taken": ours.ctrl.locomotion.steps_taken}
+    theirs.extra = peer.extra()
+    return mine, theirs
+
+
+IMPORT_CODE = "import time; t = time.perf_counter(); import wbc_push.controller; print(time.perf_counter() - t)"
+
+
+def cold_start(robot: RobotSpec, tasks: TaskConfig) -> dict[str, float]:
+    """`import_s`: importing the controller in a new interpreter (its compiled kernels are loaded from their
+    cache, or compiled, then); a new controller's construction in this process, its first and second `step()`."""
+    result = subprocess.run([sys.executable, "-c", IMPORT_CODE], capture_output=True, text=True, check=True)
+    ours = OurLoop(robot, tasks)
+    first = ours.tick()
+    second = ours.tick()
+    return {"import_s": float(result.stdout.split()[-1]), "controller_init_s": ours.init_s, "first_step_s": first,
+            "second_step_s": second}
 
 
 # --- report -----------------------------------------------------------------------------------------
 
-def report(robot: RobotSpec, ticks: int, warmup: int, mode: str, ours: Timing,
-           peer: Timing) -> dict[str, Any]:
-    step_median = median_us(ours.total)
-    placo_median = median_us(peer.total)
+def compared(ours: Timing, peer: Timing) -> dict[str, Any]:
+    """Our step and its parts against PlaCo's solve, measured in the same pairs of ticks."""
+    step, solve = median_us(ours.total), median_us(peer.total)
+    layer = median_us(ours.parts["qp_layer"])
     out: dict[str, Any] = {
-        "robot": robot.name,
-        "ticks": ticks,
-        "warmup_ticks": warmup,
-        "control_period_s": ours.extra["control_period_s"],
-        "step_median_us": step_median,
-        "step_p99_us": percentile_us(ours.total, 99),
-        "step_mean_us": float(np.mean(ours.total) * 1e6),
-        "step_max_us": float(np.max(ours.total) * 1e6),
-        "placo_median_us": placo_median,
-        "placo_p99_us": percentile_us(peer.total, 99),
-        "placo_mean_us": float(np.mean(peer.total) * 1e6),
-        "placo_max_us": float(np.max(peer.total) * 1e6),
-        "ratio": step_median / placo_median,
-        "qp_failures": ours.failures,
-        "safe_commands": ours.extra["safe_commands"],
-        "sim_fallen": ours.extra["fallen"],
-        "placo_failures": peer.failures,
-        "placo_mode": mode,
-        "placo_max_joint_drift_rad": peer.extra["max_joint_drift_rad"],
-        "placo_max_support_force_error": peer.extra["max_support_force_error"],
-        "placo_version": importlib.metadata.version("placo"),
+        "ticks": len(ours.total),
+        "step_median_us": step, "step_p99_us": percentile_us(ours.total, 99),
+        "step_mean_us": float(np.mean(ours.total) * 1e6), "step_max_us": float(np.max(ours.total) * 1e6),
+        "placo_solve_median_us": solve, "placo_solve_p99_us": percentile_us(peer.total, 99),
+        "placo_tick_median_us": median_us(peer.parts["tick"]),
+        "placo_update_kinematics_median_us": median_us(peer.parts["update_kinematics"]),
+        "ratio": step / solve,
+        "p99_ratio": percentile_us(ours.total, 99) / percentile_us(peer.total, 99),
+        "qp_layer_median_us": layer, "qp_layer_ratio": layer / solve,
+        "stage_median_us": {name: median_us(ours.parts[name]) for name in STAGES},
+        "qp_failures": ours.failures, "placo_failures": peer.failures,
     }
-    for name, samples in ours.parts.items():
-        out[f"step_{name}_median_us"] = median_us(samples)
-    for name, samples in peer.parts.items():
-        out[f"placo_{name}_median_us"] = median_us(samples)
+    out["stage_median_sum_us"] = float(sum(out["stage_median_us"].values()))
+    out.update({k: v for k, v in ours.extra.items() if k != "control_period_s"})
+    out.update({f"placo_{k}": v for k, v in peer.extra.items()})
     return out
 
 
-def walking_report(timing: Timing) -> dict[str, Any]:
-    """Median per stage in walking single support, and their sum beside the median whole tick."""
-    stages = {name: median_us(timing.parts[name]) for name in STAGES if timing.parts.get(name)}
-    return {"ticks": len(timing.total), "step_median_us": median_us(timing.total) if timing.total else None,
-            "step_p99_us": percentile_us(timing.total, 99) if timing.total else None,
-            "stage_median_us": stages, "stage_median_sum_us": float(sum(stages.values())),
-            "qp_failures": timing.failures, **timing.extra}
+def print_case(name: str, c: dict[str, Any]) -> None:
+    print(f"  {name} ({c['ticks']} pairs of ticks, ours and PlaCo's in turns):")
+    print(f"    ours  step():      median {c['step_median_us']:8.1f} us   p99 {c['step_p99_us']:8.1f} us   "
+          f"max {c['step_max_us']:8.1f} us")
+    print(f"          QP layer (model terms + QP build + QP solve): median {c['qp_layer_median_us']:.1f} us")
+    print(f"    placo solve():     median {c['placo_solve_median_us']:8.1f} us   p99 {c['placo_solve_p99_us']:8.1f} us"
+          f"   (with update_kinematics: {c['placo_tick_median_us']:.1f} us)")
+    print(f"    ratio step / placo solve (medians) {c['ratio']:.2f}; p99s {c['p99_ratio']:.2f}; "
+          f"QP layer / placo solve {c['qp_layer_ratio']:.2f}")
+    print(f"    QP failures {c['qp_failures']}, PlaCo failures {c['placo_failures']}, fallen {c['fallen']}")
+    width = max(len(n) for n in c["stage_median_us"])
+    for stage, us in c["stage_median_us"].items():
+        print(f"          {stage:<{width}} {us:8.1f} us")
+    print(f"          {'sum':<{width}} {c['stage_median_sum_us']:8.1f} us (sum of medians)")
 
 
 def print_human(out: dict[str, Any]) -> None:
-    print(f"robot {out['robot']}: {out['ticks']} timed ticks after {out['warmup_ticks']} warm-up, "
-          f"control period {out['control_period_s'] * 1e3:.1f} ms")
-    print(f"  ours  step():      median {out['step_median_us']:8.1f} us   p99 {out['step_p99_us']:8.1f} us   "
-          f"max {out['step_max_us']:8.1f} us")
-    print(f"        of which QP build {out.get('step_qp_build_median_us', float('nan')):.1f} us, "
-          f"QP solve {out.get('step_qp_solve_median_us', float('nan')):.1f} us (medians)")
-    print(f"        QP failures {out['qp_failures']}, safe commands {out['safe_commands']}, "
-          f"fallen {out['sim_fallen']}")
-    print(f"  placo tick ({out['placo_mode']}): median {out['placo_median_us']:8.1f} us   "
-          f"p99 {out['placo_p99_us']:8.1f} us   max {out['placo_max_us']:8.1f} us")
-    print(f"        of which update_kinematics {out['placo_update_kinematics_median_us']:.1f} us, "
-          f"solve {out['placo_solve_median_us']:.1f} us (medians)")
-    print(f"        failures {out['placo_failures']}, "
-          f"max joint drift {out['placo_max_joint_drift_rad']:.2e} rad, "
-          f"support force error {100 * out['placo_max_support_force_error']:.2f} %")
-    print(f"  ratio ours / placo (medians): {out['ratio']:.2f}")
-    walk = out.get("walking_single_support")
-    if walk and walk["ticks"]:
-        print(f"  ours, walking single support ({walk['ticks']} ticks): median {walk['step_median_us']:.1f} us, "
-              f"p99 {walk['step_p99_us']:.1f} us; QP failures {walk['qp_failures']}, fallen {walk['fallen']}")
-        width = max(len(n) for n in walk["stage_median_us"])
-        for name, us in walk["stage_median_us"].items():
-            print(f"        {name:<{width}} {us:8.1f} us")
-        print(f"        {'sum':<{width}} {walk['stage_median_sum_us']:8.1f} us (sum of medians)")
+    print(f"robot {out['robot']}: control period {out['control_period_s'] * 1e3:.1f} ms, PlaCo {out['placo_version']} "
+          f"({out['placo_mode']})")
+    cold = out["cold_start"]
+    print(f"  cold start: import {cold['import_s'] * 1e3:.0f} ms, controller {cold['controller_init_s'] * 1e3:.0f} ms, "
+          f"first step {cold['first_step_s'] * 1e3:.1f} ms, second {cold['second_step_s'] * 1e3:.2f} ms")
+    print_case("standing", out["standing"])
+    if "walking_single_support" in out:
+        print_case("walking, single support", out["walking_single_support"])
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robot", default="g1", help="robot file name or path (default: g1)")
     parser.add_argument("--tasks", default="default", help="task file name or path (default: default)")
-    parser.add_argument("--ticks", type=int, default=DEFAULT_TICKS, help="timed ticks per loop")
+    parser.add_argument("--ticks", type=int, default=DEFAULT_TICKS, help="timed ticks per case")
     parser.add_argument("--warmup", type=int, default=DEFAULT_WARMUP, help="untimed ticks before timing")
     parser.add_argument("--placo-mode", choices=PLACO_MODES, default="integrate",
                         help="integrate PlaCo's own state (default) or reset it to standing every tick")
     parser.add_argument("--walk-steps", type=int, default=4,
-                        help="steps walked for the per-stage breakdown in single support (0: skip it)")
+                        help="steps walked for the walking single-support case (0: skip it)")
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     args = parser.parse_args(argv)
     if args.ticks < 1 or args.warmup < 0:
@@ -390,14 +394,28 @@ def main(argv: list[str] | None = None) -> int:
 
     robot = load_robot(args.robot)
     tasks = load_tasks(args.tasks)
-    ours = measure_controller(robot, tasks, args.ticks, args.warmup)
-    setup = build_placo(robot, tasks, ours.extra["control_period_s"])
-    with stdout_to_stderr():
-        peer = measure_placo(setup, args.ticks, args.warmup, args.placo_mode)
-    out = report(robot, args.ticks, args.warmup, args.placo_mode, ours, peer)
+    out: dict[str, Any] = {"robot": robot.name, "placo_mode": args.placo_mode,
+                           "placo_version": importlib.metadata.version("placo"),
+                           "cold_start": cold_start(robot, tasks)}
+    ours = OurLoop(robot, tasks)
+    out["control_period_s"] = period = ours.sim.control_period
+    peer = PlacoLoop(build_placo(robot, tasks, period), args.placo_mode)
+    out["standing"] = compared(*interleaved(ours, peer, args.ticks, args.warmup, lambda info: info is not None))
     if args.walk_steps > 0:
-        out["walking_single_support"] = walking_report(measure_walking_stages(robot, tasks, args.ticks,
-                                                                              args.walk_steps))
+        walker = OurLoop(robot, tasks)
+        g = tasks.gait
+        walk_time = (g.initial_hold + g.initial_double_support
+                     + (args.walk_steps + 1) * (g.single_support + g.double_support) + g.final_double_support)
+        for _ in range(round(tasks.trial.settle / period)):
+            walker.tick()
+        walker.ctrl.walk(args.walk_steps)
+        peer = PlacoLoop(build_placo(robot, tasks, period), args.placo_mode)
+        out["walking_single_support"] = compared(*interleaved(walker, peer, args.ticks, 0, in_single_support_walk,
+                                                              tasks.trial.settle + walk_time))
+    # the headline figures of the standing case, at the top level as before
+    for key in ("step_median_us", "step_p99_us", "placo_solve_median_us", "placo_solve_p99_us", "ratio",
+                "qp_layer_median_us", "qp_layer_ratio"):
+        out[key] = out["standing"][key]
     if args.json:
         print(json.dumps(out))
     else:

@@ -39,6 +39,7 @@ log = logging.getLogger("wbc_push.controller")
 # The parts of one tick, timed: the model terms (computed once, for the estimator and the QP), the rest of the
 # estimator, push sensing, the regulator, locomotion, building the QP, solving it, and the rest.
 STAGES = ("model_terms", "estimator", "push_sensing", "regulator", "locomotion", "qp_build", "qp_solve", "qp_finish")
+QP_LAYER = ("model_terms", "qp_build", "qp_solve")   # what a bare whole-body QP solver does in a tick
 
 
 @dataclass
