@@ -202,7 +202,7 @@ def test_model_terms_mass_matrix_is_the_full_symmetric_crba(g1):
 def test_swing_foot_rows_give_the_world_frame_acceleration_of_the_sole(g1):
     """With zero gains and zero target, A a − b is the sole's classical acceleration in the world frame
     (linear, angular), as pinocchio computes it for any (q, v, a)."""
-    from wbc_push.wbc.tasks import SwingFootTask, cross3
+    from wbc_push.wbc.tasks import SwingFootTask
 
     rng = np.random.default_rng(5)
     q = pin.integrate(g1.model, standing_configuration(g1), rng.normal(0.0, 0.3, g1.model.nv))
@@ -216,8 +216,6 @@ def test_swing_foot_rows_give_the_world_frame_acceleration_of_the_sole(g1):
     fid = g1.model.getFrameId("left_sole")
     expected = pin.getFrameClassicalAcceleration(g1.model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
     np.testing.assert_allclose(A @ a - b, np.concatenate([expected.linear, expected.angular]), atol=1e-8)
-    np.testing.assert_allclose(cross3(np.array([1.0, 2.0, 3.0]), np.array([-2.0, 0.5, 4.0])),
-                               np.cross([1.0, 2.0, 3.0], [-2.0, 0.5, 4.0]))
 
 
 def _warm_start_sequence():

@@ -23,12 +23,13 @@ from wbc_push.capturability import polygon_halfplanes
 from wbc_push.references import WholeBodyReferences
 from wbc_push.robot import FootSpec, RobotSpec
 from wbc_push.taskfile import WbcConfig
+from wbc_push.wbc import assembly
 from wbc_push.wbc.solvers import INFINITY, QpProblem, make_solver
 from wbc_push.wbc.tasks import AngularMomentumTask, ComTask, OrientationTask, PostureTask, SwingFootTask
 from wbc_push.wbc.terms import ModelTerms
 
-BASE_DOFS = 6
-WRENCH = 6
+BASE_DOFS = assembly.BASE_DOFS
+WRENCH = assembly.WRENCH
 
 
 def contact_wrench_inequalities(foot: FootSpec, mu: float, margin: float,
@@ -128,18 +129,12 @@ class WholeBodyQP:
         return (self.robot.torso_link, self.robot.base_link)
 
     def joint_acceleration_bounds(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Acceleration bounds that keep q and v inside their limits over the configured horizon."""
-        h = self.config.joint_limit_horizon
+        """Acceleration bounds that keep q and v inside their limits over the configured horizon
+        (`assembly.joint_acceleration_bounds`)."""
         r = self.robot
-        drift = q + v * h
-        pos_lo, pos_hi = (r.q_min - drift) * (2.0 / h**2), (r.q_max - drift) * (2.0 / h**2)
-        vel_lo, vel_hi = (-r.v_max - v) * (1.0 / h), (r.v_max - v) * (1.0 / h)
-        lower, upper = np.maximum(pos_lo, vel_lo), np.minimum(pos_hi, vel_hi)
-        # Already past a limit, the two intervals do not meet: brake as hard as the velocity bound allows.
-        crossed = lower > upper
-        if crossed.any():
-            brake = np.where(pos_hi < vel_lo, vel_lo, vel_hi)
-            lower[crossed] = upper[crossed] = brake[crossed]
+        lower, upper = np.empty(q.size), np.empty(q.size)
+        assembly.joint_acceleration_bounds(np.asarray(q, float), np.asarray(v, float), r.q_min, r.q_max, r.v_max,
+                                           self.config.joint_limit_horizon, lower, upper)
         return lower, upper
 
     def _layout(self, stance: tuple[str, ...]) -> _Layout:
@@ -169,80 +164,68 @@ class WholeBodyQP:
         return layout
 
     def build(self, terms: ModelTerms, stance: tuple[str, ...]) -> QpProblem:
-        """The problem of this tick. Its arrays are this QP's buffers for the stance: valid until the next
-        build for the same stance (the solver copies what it keeps)."""
-        nv, n = self.nv, self.n_joints
+        """The problem of this tick (`assembly.build_problem`). Its arrays are this QP's buffers for the stance:
+        valid until the next build for the same stance (the solver copies what it keeps)."""
+        nv = self.nv
         layout = self._layout(stance)
-        H, g = layout.H, layout.g
-        # the posture task, A = [0 I] on the joints: w on H's joint diagonal, −w b on g
         if layout.posture_weight != self.posture.weight:
             layout.H_start[:] = np.diag(np.full(nv, self.config.acceleration_weight))
             layout.H_start.flat[BASE_DOFS * (nv + 1)::nv + 1] += self.posture.weight
             layout.posture_weight = self.posture.weight
-        g[:BASE_DOFS] = 0.0
-        g[BASE_DOFS:nv] = -self.posture.weight * self.posture.joint_accelerations(terms)
-
-        # All dense tasks at once: H += Aᵀ W A, g −= Aᵀ W b.
-        A_tasks, b_tasks, w_tasks = self._task_rows, self._task_targets, self._task_weights
-        row = 0
-        swinging = [task for name, task in self.swing.items() if task.active and name not in stance]
-        for task in (*self.dense_tasks, *swinging):
-            A_task, b_task = task.rows(terms)
-            k = b_task.shape[0]
-            A_tasks[row: row + k] = A_task
-            b_tasks[row: row + k] = b_task
-            w_tasks[row: row + k] = task.weight
-            row += k
-        WA_t = A_tasks[:row].T * w_tasks[:row]
-        np.add(layout.H_start, WA_t @ A_tasks[:row], out=H[:nv, :nv])
-        g[:nv] -= WA_t @ b_tasks[:row]
-
-        jac = layout.jacobian
-        drift = layout.drift
+        jac, drift = layout.jacobian, layout.drift
         for i, s in enumerate(stance):
             contact = terms.contacts[self.feet[s].sole_frame]
             jac[WRENCH * i: WRENCH * (i + 1)] = contact.jacobian
             drift[WRENCH * i: WRENCH * (i + 1)] = contact.drift
-        M, h = terms.mass_matrix, terms.nonlinear
-        jac_t = jac.T
-        A, b = layout.A, layout.b
-        A[:BASE_DOFS, :nv] = M[:BASE_DOFS]
-        np.negative(jac_t[:BASE_DOFS], out=A[:BASE_DOFS, nv:])
-        A[BASE_DOFS:, :nv] = jac
-        np.negative(h[:BASE_DOFS], out=b[:BASE_DOFS])
-        b[BASE_DOFS:] = -drift - self.config.stance_velocity_gain * (jac @ terms.v)
-
-        C, lower, upper = layout.C, layout.lower, layout.upper
-        C[:n, :nv] = M[BASE_DOFS:]
-        np.negative(jac_t[BASE_DOFS:], out=C[:n, nv:])
-        tau0 = h[BASE_DOFS:]
-        np.subtract(-self.tau_limit, tau0, out=lower[:n])
-        np.subtract(self.tau_limit, tau0, out=upper[:n])
-
-        lb, ub = layout.lb, layout.ub
-        lb[BASE_DOFS:nv], ub[BASE_DOFS:nv] = self.joint_acceleration_bounds(terms.q[7:], terms.v[BASE_DOFS:])
-        return QpProblem(H, g, A, b, C, lower, upper, lb, ub)
+        swinging = [task for name, task in self.swing.items() if task.active and name not in stance]
+        swing = swinging[0] if swinging else next(iter(self.swing.values()))
+        foot = terms.contacts[swing.frame]
+        com, torso, pelvis, momentum, posture = self.com, self.torso, self.pelvis, self.angular_momentum, self.posture
+        com_now, com_velocity = com.feedback(terms)
+        t_torso, t_pelvis = terms.orientations[torso.frame], terms.orientations[pelvis.frame]
+        r = self.robot
+        assembly.build_problem(
+            layout.H_start, layout.H, layout.g, layout.A, layout.b, layout.C, layout.lower, layout.upper,
+            layout.lb, layout.ub, self._task_rows, self._task_targets, self._task_weights,
+            terms.q, terms.v, terms.mass_matrix, terms.nonlinear, jac, drift, self.config.stance_velocity_gain,
+            self.tau_limit,
+            terms.com_jacobian, terms.com_drift, com_now, com_velocity, com.targets(), com.kp, com.kd,
+            com.weight,
+            terms.centroidal_map, terms.centroidal_drift, terms.momentum, momentum.target, momentum.target_rate,
+            float(momentum.kd), float(momentum.weight),
+            t_torso.jacobian, t_torso.drift, t_torso.rotation, t_torso.angular_velocity, torso.target, torso.kp,
+            torso.kd, torso.weight,
+            t_pelvis.jacobian, t_pelvis.drift, t_pelvis.rotation, t_pelvis.angular_velocity, pelvis.target,
+            pelvis.kp, pelvis.kd, pelvis.weight,
+            bool(swinging), foot.jacobian, foot.drift, foot.rotation, foot.translation, swing.targets(),
+            swing.rotation, swing.kp, swing.kd, swing.weight,
+            posture.target, posture.kp, posture.kd, posture.weight,
+            r.q_min, r.q_max, r.v_max, self.config.joint_limit_horizon)
+        return QpProblem(layout.H, layout.g, layout.A, layout.b, layout.C, layout.lower, layout.upper, layout.lb,
+                         layout.ub)
 
     def torques(self, terms: ModelTerms, x: np.ndarray, problem: QpProblem) -> np.ndarray:
         """τ = M_a a + h_a − J_aᵀ f: the problem's torque rows times x, plus h_a."""
-        return problem.C[: self.n_joints] @ x + terms.nonlinear[BASE_DOFS:]
+        return self._finish(terms, x, problem)[0]
 
-    def check(self, problem: QpProblem, x: np.ndarray) -> str | None:
+    def check(self, problem: QpProblem, x: np.ndarray, terms: ModelTerms | None = None) -> str | None:
         """Why the solver's x must not reach the motors, or None: non-finite, or a torque or contact row broken
         by more than the task file's `check_tolerance` (relative to the bound, plus 1).
 
         The torque rows come first in C, so one product checks torque limits, friction, CoP and f_z ≥ f_min.
         """
-        tol = self.config.check_tolerance
-        Cx = problem.C @ x
-        if not math.isfinite(Cx.sum()):
-            return "non-finite solution"
-        excess = np.maximum(Cx - problem.upper, problem.lower - Cx)   # > 0 where a row is broken
-        if (excess > tol * (1.0 + np.minimum(np.abs(problem.upper), np.abs(problem.lower)))).any():
-            rows = np.flatnonzero(excess > tol)
-            kind = "torque limit" if rows.size and rows[0] < self.n_joints else "contact wrench cone"
-            return f"{kind} violated"
-        return None
+        return self._finish(terms, x, problem)[1]
+
+    def _finish(self, terms: ModelTerms | None, x: np.ndarray, problem: QpProblem) -> tuple[np.ndarray, str | None]:
+        """τ and the check's verdict from one product C x (`assembly.torques_and_check`)."""
+        nle = terms.nonlinear if terms is not None else np.zeros(self.nv)
+        tau, row = assembly.torques_and_check(problem.C, problem.lower, problem.upper, x, nle, self.n_joints,
+                                              self.config.check_tolerance)
+        if row == -1:
+            return tau, None
+        if row == -2:
+            return tau, "non-finite solution"
+        return tau, "torque limit violated" if row < self.n_joints else "contact wrench cone violated"
 
     def set_references(self, references: WholeBodyReferences) -> None:
         """Every task target of this tick from `references` (the only place they are written)."""
@@ -284,12 +267,11 @@ class WholeBodyQP:
             return WbcSolution(False, result.status, None, None, build_time_s=build_time,
                                solve_time_s=result.solve_time_s)
         x = result.x
-        violation = self.check(problem, x)
+        tau, violation = self._finish(terms, x, problem)
         if violation is not None:
             self.solver.reset()
             return WbcSolution(False, violation, None, None, build_time_s=build_time,
                                solve_time_s=result.solve_time_s)
-        tau = self.torques(terms, x, problem)
         wrenches = {s: x[self.nv + WRENCH * i: self.nv + WRENCH * (i + 1)].copy() for i, s in enumerate(stance)}
         return WbcSolution(True, result.status, x[: self.nv].copy(), tau, wrenches, build_time, result.solve_time_s,
                            relaxed)

@@ -1,6 +1,7 @@
 """Weighted QP tasks over joint accelerations a: each gives rows (A, b) of the cost w ‖A a − b‖².
 
-Small objects with a `set_target`, in the style of mink and pink; gains and weights from tasks/*.toml.
+Small objects with a `set_target`, in the style of mink and pink; gains and weights from tasks/*.toml. Their
+rows are computed by the compiled kernels of `wbc.assembly`, the same that assemble the QP.
 """
 
 from __future__ import annotations
@@ -9,16 +10,9 @@ from dataclasses import dataclass, field
 from functools import cache
 
 import numpy as np
-import pinocchio as pin
 
+from wbc_push.wbc import assembly
 from wbc_push.wbc.terms import ModelTerms
-
-
-def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a × b for 3-vectors (np.cross costs ~20x more on arrays this small)."""
-    a0, a1, a2 = a.tolist()
-    b0, b1, b2 = b.tolist()
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 @cache
@@ -65,14 +59,25 @@ class ComTask(_WeightedTask):
         """Feed back an estimated COG (e.g. the Kalman filter's) instead of the kinematic one."""
         self.measured, self.measured_velocity = com, velocity
 
-    def desired_acceleration(self, terms: ModelTerms) -> np.ndarray:
+    def feedback(self, terms: ModelTerms) -> tuple[np.ndarray, np.ndarray]:
+        """The COG and its rate fed back: the estimate set, else the kinematic one."""
         com = terms.com if self.measured is None else self.measured
         velocity = terms.com_velocity if self.measured_velocity is None else self.measured_velocity
-        return (self.target_acceleration + self.kp * (self.target - com)
-                + self.kd * (self.target_velocity - velocity))
+        return com, velocity
+
+    def targets(self) -> np.ndarray:
+        """Rows c*, ċ*, c̈*."""
+        return np.array([self.target, self.target_velocity, self.target_acceleration], float)
 
     def rows(self, terms: ModelTerms) -> tuple[np.ndarray, np.ndarray]:
-        return terms.com_jacobian, self.desired_acceleration(terms) - terms.com_drift
+        A, b = np.empty((3, terms.v.size)), np.empty(3)
+        assembly.com_rows(terms.com_jacobian, terms.com_drift, *self.feedback(terms), self.targets(), self.kp,
+                          self.kd, A, b)
+        return A, b
+
+    def desired_acceleration(self, terms: ModelTerms) -> np.ndarray:
+        """c̈* + Kp (c* − c) + Kd (ċ* − ċ)."""
+        return self.rows(terms)[1] + terms.com_drift
 
 
 @dataclass
@@ -89,8 +94,10 @@ class AngularMomentumTask(_WeightedTask):
         self.target_rate = np.zeros(3) if rate is None else np.asarray(rate, float)
 
     def rows(self, terms: ModelTerms) -> tuple[np.ndarray, np.ndarray]:
-        rate = self.target_rate - self.kd * (terms.momentum[3:] - self.target)
-        return terms.centroidal_map[3:], rate - terms.centroidal_drift[3:]
+        A, b = np.empty((3, terms.v.size)), np.empty(3)
+        assembly.momentum_rows(terms.centroidal_map, terms.centroidal_drift, terms.momentum, self.target,
+                               self.target_rate, float(self.kd), A, b)
+        return A, b
 
 
 @dataclass
@@ -108,9 +115,10 @@ class OrientationTask(_WeightedTask):
 
     def rows(self, terms: ModelTerms) -> tuple[np.ndarray, np.ndarray]:
         f = terms.orientations[self.frame]
-        error = pin.log3(self.target @ f.rotation.T)
-        desired = self.kp * error - self.kd * f.angular_velocity
-        return f.jacobian, desired - f.drift
+        A, b = np.empty((3, terms.v.size)), np.empty(3)
+        assembly.orientation_rows(f.jacobian, f.drift, f.rotation, f.angular_velocity, self.target, self.kp,
+                                  self.kd, A, b)
+        return A, b
 
 
 @dataclass
@@ -127,8 +135,9 @@ class PostureTask(_WeightedTask):
 
     def joint_accelerations(self, terms: ModelTerms) -> np.ndarray:
         """b = Kp (q* − q) − Kd q̇: the desired accelerations of the actuated joints."""
-        n = self.target.size
-        return self.kp * (self.target - terms.q[-n:]) - self.kd * terms.v[-n:]
+        out = np.empty(self.target.size)
+        assembly.posture_accelerations(self.target, terms.q, terms.v, self.kp, self.kd, out)
+        return out
 
     def rows(self, terms: ModelTerms) -> tuple[np.ndarray, np.ndarray]:
         nv = terms.v.size
@@ -167,18 +176,13 @@ class SwingFootTask(_WeightedTask):
         self.position, self.velocity, self.acceleration = position, velocity, acceleration
         self.rotation = rotation
 
+    def targets(self) -> np.ndarray:
+        """Rows p*, ṗ*, p̈*."""
+        return np.array([self.position, self.velocity, self.acceleration], float)
+
     def rows(self, terms: ModelTerms) -> tuple[np.ndarray, np.ndarray]:
         c = terms.contacts[self.frame]
-        R, J = c.rotation, c.jacobian
-        A = np.empty((6, J.shape[1]))
-        np.matmul(R, J[:3], out=A[:3])
-        np.matmul(R, J[3:], out=A[3:])
-        velocity = A @ terms.v                        # world (linear; angular)
-        linear, angular = velocity[:3], velocity[3:]
-        drift = R @ c.drift.reshape(2, 3).T          # world columns: spatial linear drift, angular drift
-        b = np.empty(6)
-        # classical linear drift: the spatial one plus ω × v (both rotate to the world alike)
-        b[:3] = (self.acceleration + self.kp[:3] * (self.position - c.translation)
-                 + self.kd[:3] * (self.velocity - linear) - drift[:, 0] - cross3(angular, linear))
-        b[3:] = self.kp[3:] * pin.log3(self.rotation @ R.T) - self.kd[3:] * angular - drift[:, 1]
+        A, b = np.empty((6, terms.v.size)), np.empty(6)
+        assembly.swing_rows(c.jacobian, c.drift, c.rotation, c.translation, terms.v, self.position, self.velocity,
+                            self.acceleration, self.rotation, self.kp, self.kd, A, b)
         return A, b
