@@ -26,6 +26,7 @@ import pinocchio as pin
 from filterpy.kalman import KalmanFilter
 from scipy.linalg import lapack
 
+from wbc_push.estimation_kernels import EIGEN, filter_wrenches, observe_wrenches, zmp_from_foot_wrenches
 from wbc_push.physics import GRAVITY, low_pass_alpha, time_constant_alpha
 from wbc_push.robot import RobotSpec
 from wbc_push.taskfile import EstimationConfig
@@ -67,34 +68,6 @@ def yaw_rotation(rotation: np.ndarray) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def zmp_from_foot_wrenches(sole_positions: np.ndarray, sole_rotations: np.ndarray, wrenches: np.ndarray,
-                           min_normal_force: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """ZMP on flat ground from foot wrenches, eq. (4) generalised to both horizontal axes.
-
-    Each foot i has its sole frame at p_i with rotation R_i and a ground wrench (f_i, m_i) in that frame,
-    the moment taken about p_i. With F_i = R_i f_i and M_i = R_i m_i in the world, the CoP of foot i is
-    p_i + (−M_iy, M_ix) / F_iz and the ZMP is Σ_i CoP_i F_iz / Σ_i F_iz (eq. (4): x_L + x_LCOP, etc.).
-    Returns (zmp_xy, total ground force in the world); the ZMP is NaN when Σ F_z < min_normal_force.
-    """
-    # in floats: a few feet's 3-vectors cost numpy more in call overhead than in arithmetic
-    fx = fy = fz = mx = my = zx = zy = 0.0
-    for (px, py, _), rotation, (f0, f1, f2, m0, m1, m2) in zip(sole_positions.tolist(), sole_rotations.tolist(),
-                                                                 wrenches.tolist(), strict=True):
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation
-        foot_fz = r20 * f0 + r21 * f1 + r22 * f2
-        fx += r00 * f0 + r01 * f1 + r02 * f2
-        fy += r10 * f0 + r11 * f1 + r12 * f2
-        fz += foot_fz
-        mx += r00 * m0 + r01 * m1 + r02 * m2
-        my += r10 * m0 + r11 * m1 + r12 * m2
-        zx += foot_fz * px
-        zy += foot_fz * py
-    total = np.array([fx, fy, fz])
-    if fz < min_normal_force:
-        return np.full(2, np.nan), total
-    return np.array([(zx - my) / fz, (zy + mx) / fz]), total
-
-
 class JointTorqueWrenchObserver:
     """Foot wrenches from measured joint torques, for robots without ankle F/T sensors (the G1).
 
@@ -127,32 +100,26 @@ class JointTorqueWrenchObserver:
         self.rejected = 0
         self.alpha = low_pass_alpha(cutoff_hz, period)
         self._v_prev: np.ndarray | None = None
-        self._wrenches: np.ndarray | None = None
-        self._J: np.ndarray | None = None   # (6 · feet) x joints, rewritten every update
+        self._buffers: tuple[np.ndarray, ...] | None = None   # J, JJᵀ, J g, raw, filtered (NaN: none yet)
 
     def reset(self) -> None:
-        self._v_prev, self._wrenches = None, None
+        self._v_prev = None
+        if self._buffers is not None:
+            self._buffers[4][:] = np.nan
 
-    def _jacobian_buffer(self, n_feet: int) -> np.ndarray:
-        buffer = self._J
-        if buffer is None or buffer.shape[0] != 6 * n_feet:
-            buffer = self._J = np.empty((6 * n_feet, self.n_joints))
-        return buffer
+    def _buffers_for(self, n_feet: int, nv: int) -> tuple[np.ndarray, ...]:
+        buffers = self._buffers
+        if buffers is None or buffers[0].shape != (6 * n_feet, nv):
+            k = 6 * n_feet
+            buffers = self._buffers = (np.empty((k, nv)), np.empty((k, k)), np.empty(k), np.empty(k),
+                                       np.full((n_feet, 6), np.nan))
+        return buffers
 
-    def _solve(self, JJt: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-        """(JJᵀ + λ(σ)) f = J g with the selective damping (LAPACK directly: numpy's wrappers cost several
-        times these 12x12 problems themselves). Usually no direction is near singular: the Cholesky factor
-        of JJᵀ + λ₀ I bounds the smallest eigenvalue from below by 1 / trace((JJᵀ + λ₀ I)⁻¹) = 1 / ‖L⁻¹‖²_F;
-        at or above ε² the plain damped solve is the same answer, without the eigen-decomposition."""
-        damped = JJt.copy()
-        damped.flat[:: damped.shape[0] + 1] += self.damping
-        factor, info = lapack.dpotrf(damped, lower=1)
-        if info == 0:
-            if self.singular_value_sq <= 0.0:
-                return lapack.dpotrs(factor, rhs, lower=1)[0]
-            inverse, info = lapack.dtrtri(factor, lower=1)
-            if info == 0 and float(np.vdot(inverse, inverse)) * self.singular_value_sq <= 1.0:
-                return lapack.dpotrs(factor, rhs, lower=1)[0]
+    def _eigen_solve(self, JJt: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """(JJᵀ + λ(σ)) f = J g with the selective damping, on the eigen-decomposition JJᵀ = V diag(σ²) Vᵀ (LAPACK
+        directly: numpy's wrappers cost several times these 12x12 problems themselves). Only when a direction
+        may be near singular (`estimation_kernels.observe_wrenches` says so); else the plain damped solve there
+        is the same answer, without the decomposition."""
         eigenvalues, vectors, info = lapack.dsyevd(JJt)
         if info != 0:
             raise np.linalg.LinAlgError(f"wrench observer: eigen-decomposition failed (LAPACK info {info})")
@@ -165,27 +132,22 @@ class JointTorqueWrenchObserver:
         return vectors @ ((vectors.T @ rhs) * gain)
 
     def update(self, terms: ModelTerms, tau_measured: np.ndarray, jacobians: list[np.ndarray]) -> np.ndarray:
-        n = self.n_joints
         v = terms.v
-        generalised = terms.nonlinear[-n:] - tau_measured
-        if self._v_prev is not None:
-            generalised += terms.mass_matrix[-n:] @ ((v - self._v_prev) / self.period)
-        self._v_prev = v.copy()
-        J = self._jacobian_buffer(len(jacobians))
+        J, JJt, rhs, raw, filtered = self._buffers_for(len(jacobians), v.size)
         for i, jac in enumerate(jacobians):
-            J[6 * i: 6 * (i + 1)] = jac[:, -n:]
-        JJt = J @ J.T
-        rhs = J @ generalised
-        raw = self._solve(JJt, rhs).reshape(len(jacobians), 6)
-        implausible = [abs(fz) > self.max_normal_force for fz in raw[:, 2].tolist()]
-        if self._wrenches is None:
-            self._wrenches = np.where(np.array(implausible)[:, None], 0.0, raw)
-        else:
-            if any(implausible):
-                raw[implausible] = self._wrenches[implausible]
-            self._wrenches = self._wrenches + self.alpha * (raw - self._wrenches)
-        self.rejected += sum(implausible)
-        return self._wrenches.copy()
+            J[6 * i: 6 * (i + 1)] = jac
+        first = self._v_prev is None
+        status, rejected = observe_wrenches(J, terms.mass_matrix, terms.nonlinear, tau_measured, v,
+                                            v if first else self._v_prev, not first, self.period, self.damping,
+                                            self.singular_value_sq, JJt, rhs, raw, filtered, self.alpha,
+                                            self.max_normal_force)
+        if status == EIGEN:
+            raw[:] = self._eigen_solve(JJt, rhs)
+            rejected = filter_wrenches(raw, filtered, bool(np.isnan(filtered[0, 0])), self.alpha,
+                                       self.max_normal_force)
+        self._v_prev = v.copy()
+        self.rejected += rejected
+        return filtered.copy()
 
 
 def ground_wrench_from_ankle_ft(measured: np.ndarray, foot_mass: float, foot_com: np.ndarray,
