@@ -20,6 +20,7 @@ import math
 import numbers
 
 import numpy as np
+from numba import njit
 
 from wbc_push.robot import RobotSpec
 from wbc_push.taskfile import StreamConfig
@@ -94,10 +95,42 @@ def _time(value: object) -> float:
     return t
 
 
+@njit(cache=True)
+def _finite_quaternion_norm(q: np.ndarray, dq: np.ndarray, tau: np.ndarray, quat: np.ndarray, gyro: np.ndarray,
+                            acc: np.ndarray) -> float:
+    """The quaternion's norm when every entry of the six arrays is finite, else NaN."""
+    total = 0.0
+    for arr in (q, dq, tau, quat, gyro, acc):
+        for x in arr:
+            total += 0.0 * x          # NaN for any NaN or infinity
+    return math.sqrt(quat[0] ** 2 + quat[1] ** 2 + quat[2] ** 2 + quat[3] ** 2) + total
+
+
+def _float_vector(value: object, size: int) -> bool:
+    return type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (size,)
+
+
 def checked_state(state: object, robot: RobotSpec, stream: StreamConfig) -> RobotState:
     """`state` with float arrays of the robot file's shapes, every number finite and the IMU quaternion's norm
     plausible (see the module docstring); anything else raises `RejectedSampleError`. The time is not compared
-    with earlier samples here (`StreamClock`)."""
+    with earlier samples here (`StreamClock`).
+
+    A sample of float64 arrays of the right shapes, without foot wrenches, is checked in one pass (copies, one
+    compiled test for finiteness and the quaternion's norm); anything else, or anything that pass finds wrong,
+    goes through the checks field by field, which give the reason."""
+    n = robot.n_joints
+    if (type(state) is RobotState and type(state.t) is float and math.isfinite(state.t)
+            and state.foot_wrenches is None and _float_vector(state.q, n) and _float_vector(state.dq, n)
+            and _float_vector(state.tau, n) and _float_vector(state.imu_quat, 4)
+            and _float_vector(state.imu_gyro, 3) and _float_vector(state.imu_acc, 3)):
+        q, dq, tau = state.q.copy(), state.dq.copy(), state.tau.copy()
+        quat, gyro, acc = state.imu_quat.copy(), state.imu_gyro.copy(), state.imu_acc.copy()
+        if abs(_finite_quaternion_norm(q, dq, tau, quat, gyro, acc) - 1.0) <= stream.quaternion_norm_tolerance:
+            return RobotState(state.t, q, dq, tau, quat, gyro, acc, None)
+    return _checked_by_field(state, robot, stream)
+
+
+def _checked_by_field(state: object, robot: RobotSpec, stream: StreamConfig) -> RobotState:
     if not isinstance(state, RobotState):
         raise RejectedSampleError(NOT_A_STATE, type(state).__name__)
     n = robot.n_joints
