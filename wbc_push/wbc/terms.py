@@ -63,13 +63,19 @@ class ModelTermsComputer:
         self.data = model.createData()
         self.contact_ids = {name: model.getFrameId(name) for name in contact_frames}
         self.orientation_ids = {name: model.getFrameId(name) for name in orientation_frames}
+        # views into `data` (pinocchio's arrays keep their memory; reading them through `data` costs more each
+        # time than the copy itself): M (full and symmetric from the Python computeAllTerms, tested), h, COG,
+        # its rate, its drift (a = 0), J_com, A_g and Ȧ_g
+        d = self.data
+        pin.computeAllTerms(model, d, pin.neutral(model), np.zeros(model.nv))
+        self._views = (d.M, d.nle, d.com[0], d.vcom[0], d.acom[0], d.Jcom, d.Ag, d.dAg)
 
     def compute(self, q: np.ndarray, v: np.ndarray) -> ModelTerms:
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, v)
         pin.updateFramePlacements(model, data)
         pin.centerOfMass(model, data, pin.KinematicLevel.ACCELERATION, False)
-        mass_matrix = data.M.copy()   # full and symmetric from pinocchio's Python computeAllTerms (tested)
+        M, nle, com, vcom, acom, Jcom, Ag, dAg = self._views
         contacts = {}
         for name, fid in self.contact_ids.items():
             placement = data.oMf[fid]
@@ -86,10 +92,9 @@ class ModelTermsComputer:
                 pin.getFrameClassicalAcceleration(model, data, fid, LWA).angular,
                 pin.getFrameVelocity(model, data, fid, LWA).angular,
             )
-        centroidal_map = data.Ag.copy()
-        return ModelTerms(q, v, mass_matrix, data.nle.copy(), data.com[0].copy(), data.vcom[0].copy(),
-                          data.Jcom.copy(), data.acom[0].copy(), centroidal_map, data.dAg @ v,
-                          centroidal_map @ v, contacts, orientations)
+        centroidal_map = Ag.copy()
+        return ModelTerms(q, v, M.copy(), nle.copy(), com.copy(), vcom.copy(), Jcom.copy(), acom.copy(),
+                          centroidal_map, dAg @ v, centroidal_map @ v, contacts, orientations)
 
 
 def compute_model_terms(model: pin.Model, data: pin.Data | None, q: np.ndarray, v: np.ndarray,
