@@ -2,8 +2,9 @@
 
 The core install runs the controller and the simulator's command line; figures, reports and the GIF need
 the `plots` extra, `benchmarks/tick.py` the `bench` extra (PlaCo), `envelope --executor dask` the
-`distributed` extra. A module that needs one imports it through `require` (or turns the import's
-`ModuleNotFoundError` into `missing_extra(...)`), so a missing extra is one line naming what to install.
+`distributed` extra, `wbc-push tune` the `tune` extra (optuna). A module that needs one imports it through
+`require` (or turns the import's `ModuleNotFoundError` into `missing_extra(...)`), so a missing extra is one
+line naming what to install.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import importlib
 from types import ModuleType
 
 EXTRA_OF_MODULE = {"matplotlib": "plots", "imageio": "plots", "placo": "bench", "distributed": "distributed",
-                   "cyclonedds": "dds"}
+                   "cyclonedds": "dds", "optuna": "tune"}
 """Top-level module -> the extra of `pyproject.toml` that installs it."""
 
 
