@@ -38,7 +38,7 @@ from wbc_push.taskfile import TaskConfig, load_tasks, task_table
 from wbc_push.variants import VARIANTS, can_walk
 
 PROG = "wbc-push"
-COMMANDS = ("stand", "walk", "push", "demo", "reproduce", "envelope", "trials", "run", "sim-robot")
+COMMANDS = ("stand", "walk", "push", "demo", "reproduce", "envelope", "trials", "tune", "run", "sim-robot")
 TRANSPORTS = ("udp", "dds")
 MAX_PORT = 65_535
 MAX_DOMAIN = 232                 # DDS domain ids (the RTPS port mapping allows 0..232)
@@ -54,6 +54,8 @@ MAX_CONTROL_RATE_HZ = 10_000.0   # --rate: the robot file's sensors.control_rate
 MAX_TRIALS = 1_000_000           # --n: trials of one `wbc-push trials` run
 MAX_PUSH_DV = 10.0               # --dv (trials): m/s
 MAX_DV_FRACTION = 5.0            # --dv-fraction: of the nominal dv_max
+MAX_CANDIDATES = 100_000         # --trials (tune): candidates of one study
+MAX_BATCH = 100_000              # --batch (tune): pushes per candidate
 
 
 class UsageError(Exception):
@@ -218,6 +220,8 @@ def cmd_trials(args: argparse.Namespace) -> int:
     # falls are the point of the trials: the controller's warnings would bury the progress lines
     logging.getLogger("wbc_push").setLevel(logging.ERROR)
     out = Path(args.out)
+    if args.compare is not None:
+        return _compare_trials(args, plan, out)
     resumed = len(read_trials_csv(out / CSV_NAME)) if args.resume else 0
     started = time.monotonic()
     rows = run_trials(plan, out, resume=args.resume, workers=args.workers, executor=args.executor,
@@ -231,6 +235,63 @@ def cmd_trials(args: argparse.Namespace) -> int:
         print(f"{report['recovered']}/{report['trials']} recovered: {100 * report['success']:.1f} % "
               f"(Wilson 95 %: {100 * report['wilson_low']:.1f}-{100 * report['wilson_high']:.1f} %); "
               f"{elapsed:.0f} s; {out / CSV_NAME}, {report['report']}")
+    return 0
+
+
+def _compare_trials(args: argparse.Namespace, plan, out: Path) -> int:
+    """`trials --compare B`: the same seeds (the same robots and pushes) with --tasks (OUT/tasks) and with B
+    (OUT/compare), each with its report, then OUT/comparison.md side by side."""
+    import dataclasses
+
+    from wbc_push.analysis.trials_report import write_comparison, write_trials_report
+    from wbc_push.trials import CSV_NAME, read_trials_csv, run_trials
+
+    results = []
+    for label, tasks in (("tasks", args.tasks), ("compare", args.compare)):
+        sub_plan = dataclasses.replace(plan, tasks=tasks)
+        folder = out / label
+        resumed = len(read_trials_csv(folder / CSV_NAME)) if args.resume else 0
+        started = time.monotonic()
+        if not args.json:
+            print(f"trials: {label} = {tasks}, into {folder}", file=sys.stderr, flush=True)
+        rows = run_trials(sub_plan, folder, resume=args.resume, workers=args.workers, executor=args.executor,
+                          scheduler=args.scheduler, progress=not args.json)
+        elapsed = time.monotonic() - started
+        write_trials_report(folder, rows, sub_plan, elapsed_s=elapsed, workers=args.workers, resumed=resumed,
+                            envelope=args.envelope)
+        results.append((tasks, rows, elapsed))
+    summary = write_comparison(out, plan, results, envelope=args.envelope)
+    if args.json:
+        print(json_text(summary))
+    else:
+        for side in summary["files"]:
+            print(f"{side['tasks']}: {side['recovered']}/{side['trials']} recovered: {100 * side['success']:.1f} % "
+                  f"(Wilson 95 %: {100 * side['wilson_low']:.1f}-{100 * side['wilson_high']:.1f} %); "
+                  f"{side['elapsed_s']:.0f} s")
+        print(f"paired: {summary['only_first']} recovered only with {args.tasks}, {summary['only_second']} only "
+              f"with {args.compare} (exact McNemar p = {summary['mcnemar_p']:.3g}); {summary['report']}")
+    return 0
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    from wbc_push.tune import TuneSettings, run_study, validation_command
+
+    settings = TuneSettings(space=args.space, study=args.study, storage=args.storage, out_dir=Path(args.out),
+                            trials=args.trials, batch=args.batch, robot=args.robot, profile=args.profile,
+                            multi=args.multi, workers=args.workers, executor=args.executor,
+                            scheduler=args.scheduler, nominal=args.nominal, envelopes=tuple(args.envelope or ()),
+                            sampler_seed=args.sampler_seed)
+    # falls are what the candidates are scored on: the controller's warnings would bury the progress lines
+    logging.getLogger("wbc_push").setLevel(logging.ERROR)
+    summary = run_study(settings, command=args.command_line, progress=not args.json)
+    if args.json:
+        print(json_text(summary))
+        return 0
+    print(f"study '{args.study}': {summary['candidates']}/{args.trials} candidates, best #{summary['best']}"
+          + (f" score {summary['best_score']:.4f}" if "best_score" in summary else "")
+          + f"; {summary['elapsed_s']:.0f} s; tuned file {summary['tuned']}; report {summary['report']}")
+    if summary["tuned"]:
+        print(f"held-out validation: {validation_command(settings, Path(summary['tuned']))}")
     return 0
 
 
@@ -587,9 +648,38 @@ def build_parser() -> argparse.ArgumentParser:
                         help="process: local worker processes; dask: a Dask distributed cluster")
     trials.add_argument("--scheduler", default=None, help="Dask scheduler address of an existing cluster")
     trials.add_argument("--resume", action="store_true", help="keep the trials already in OUT/trials.csv")
+    trials.add_argument("--compare", default=None, metavar="TASKS",
+                        help="also run the same seeds with this task file (OUT/tasks, OUT/compare) and write "
+                             "OUT/comparison.md side by side (e.g. a tuned file against its base)")
     trials.add_argument("--out", default="out/trials", help="output folder (default out/trials)")
     _output(trials, "print the report's figures as one JSON object")
     trials.set_defaults(func=cmd_trials)
+
+    tune = sub.add_parser("tune", help="tune task-file weights and gains: an optuna study scored on randomised "
+                                       "trials, resumable")
+    tune.add_argument("--space", default="default",
+                      help="search space: a shipped name (wbc_push/tasks/spaces) or a path (default default)")
+    tune.add_argument("--base", default=None, help="base task file (default: the space file's base)")
+    tune.add_argument("--robot", default="g1", help="robot file: a shipped name or a path (default g1)")
+    tune.add_argument("--profile", default="sim2real", help="reality profile: a shipped name or a path")
+    tune.add_argument("--trials", default="100", metavar="N", help="candidates the study ends with (default 100)")
+    tune.add_argument("--study", default="tune", help="study name (default tune)")
+    tune.add_argument("--storage", default=None, metavar="URL",
+                      help="optuna storage: an RDB URL (sqlite:///PATH) or journal:PATH (default "
+                           "sqlite:///OUT/studies.db)")
+    tune.add_argument("--batch", default=None, metavar="N", help="pushes per candidate (default: the space's size)")
+    tune.add_argument("--envelope", action="append", default=None, metavar="CSV",
+                      help="the nominal envelope the space's dv_fractions refer to (once per gait it scores)")
+    tune.add_argument("--multi", nargs="?", const="am-decay", default=None, metavar="{am-decay,zmp-excursion}",
+                      help="two objectives: success rate and the mean AM decay (default) or ZMP excursion")
+    tune.add_argument("--sampler-seed", default="0", metavar="N", help="the TPE sampler's seed (default 0)")
+    tune.add_argument("--workers", default="1", metavar="N", help="worker processes (default 1)")
+    tune.add_argument("--executor", default="process", metavar="{" + ",".join(EXECUTORS) + "}",
+                      help="process: local worker processes; dask: a Dask distributed cluster")
+    tune.add_argument("--scheduler", default=None, help="Dask scheduler address of an existing cluster")
+    tune.add_argument("--out", default="out/tune", help="output folder (default out/tune)")
+    _output(tune, "print the study's summary as one JSON object")
+    tune.set_defaults(func=cmd_tune)
 
     run = sub.add_parser("run", help="the controller on a joint stream (the runner), until a signal or --duration")
     _stream_options(run)
@@ -717,8 +807,72 @@ class _Checker:
             raise self.fail("--tasks", f"a valid task file: {exc}") from None
         return tasks
 
-    def body(self, robot: RobotSpec) -> str:
+    def body(self, robot: RobotSpec, body: str | None = None) -> str:
+        if body is not None:        # a file's body (tune: the space's [batch] body)
+            if body not in robot.body_names:
+                raise self.fail("--space", f"a space whose [batch] body is one of {', '.join(robot.body_names)}",
+                                body)
+            return body
         return self.choice("body", robot.body_names)
+
+    def compare(self) -> None:
+        """trials --compare: a valid task file, not the one of --tasks."""
+        text = self.args.compare
+        self._data_file("tasks", "--compare", text)
+        try:
+            load_tasks(text)
+        except ConfigError as exc:
+            raise self.fail("--compare", f"a valid task file: {exc}") from None
+        if resolve_data_file("tasks", text).resolve() == resolve_data_file("tasks", self.args.tasks).resolve():
+            raise self.fail("--compare", "a task file other than --tasks", text)
+
+    def space(self) -> None:
+        """tune --space (and --base): a search space valid against its base task file."""
+        from wbc_push.tune import load_space, shipped_spaces
+
+        args = self.args
+        if args.base is not None:
+            self._data_file("tasks", "--base", args.base)
+        try:
+            args.space = load_space(args.space, args.base)
+        except ConfigError as exc:
+            if exc.key == "<file>":
+                raise self.fail("--space", f"one of {shipped_spaces()} or the path of a search space file (.toml)",
+                                args.space) from None
+            raise self.fail("--space", f"a valid search space: {exc}") from None
+
+    def tune_envelopes(self) -> None:
+        """tune --envelope: with a space of dv_fractions, for every gait it scores, an envelope CSV with that
+        gait's full cells for every direction (and phase); the cells as args.nominal."""
+        from wbc_push.trials import TrialsPlan, nominal_envelope
+
+        args, batch = self.args, self.args.space.batch
+        args.nominal = {}
+        if not batch.dv_fractions:
+            return
+        texts = args.envelope or []
+        for gait in dict.fromkeys(batch.gaits):
+            allowed = (f"an envelope CSV (wbc-push envelope's envelope.csv) with full {gait} rows for every "
+                       "direction" + (" and phase" if gait == "walk" else "") + " of the space's [batch] (its "
+                       "dv_fractions refer to it); once per gait")
+            for text in texts:
+                try:
+                    cells = nominal_envelope(text, gait)
+                except ValueError:
+                    continue
+                except OSError as exc:
+                    raise self.fail("--envelope", f"{allowed}: {_one_line(str(exc))}", text) from None
+                plan = TrialsPlan(gait=gait, nominal_dv_max=cells)
+                try:
+                    for phase in batch.phases if gait == "walk" else (0.0,):
+                        for direction in batch.directions:
+                            plan.dv_max(phase, direction)
+                except ValueError as exc:
+                    raise self.fail("--envelope", f"{allowed}: {_one_line(str(exc))}", text) from None
+                args.nominal[gait] = cells
+                break
+            else:
+                raise self.fail("--envelope", allowed, ",".join(texts) or "nothing")
 
     def rate(self, tasks: TaskConfig) -> None:
         if self.args.rate is None:
@@ -799,7 +953,7 @@ def validate_args(args: argparse.Namespace) -> argparse.Namespace:
     c = _Checker(args)
     command = args.command
     # (a trial draws its start heading from its profile; the stream's robot starts where its world puts it)
-    if command not in ("trials", "run", "sim-robot"):
+    if command not in ("trials", "tune", "run", "sim-robot"):
         c.start_pose()
     if command in ("stand", "walk", "push"):
         c.choice("variant", VARIANTS)
@@ -938,8 +1092,39 @@ def validate_args(args: argparse.Namespace) -> argparse.Namespace:
         c.folder("out")
         robot = c.robot()
         c.tasks()
+        if args.compare is not None:
+            c.compare()
         c.body(robot)
+    elif command == "tune":
+        c.integer("trials", 1, MAX_CANDIDATES)
+        if args.batch is not None:
+            c.integer("batch", 1, MAX_BATCH)
+        c.integer("sampler_seed", 0, MAX_SEED)
+        if args.multi is not None:
+            c.choice("multi", ("am-decay", "zmp-excursion"))
+        if not args.study or not re.fullmatch(r"[A-Za-z0-9_.-]+", args.study) or args.study.startswith("."):
+            raise c.fail("--study", "a name of letters, digits, '_', '-' and '.' (it names files)", args.study)
+        c.executor()
+        out = c.folder("out")
+        if args.storage is None:
+            args.storage = f"sqlite:///{(out / 'studies.db').resolve()}"
+        elif not args.storage.strip():
+            raise c.fail("--storage", "an RDB URL (sqlite:///PATH) or journal:PATH", args.storage)
+        c.profile()
+        robot = c.robot()
+        c.space()
+        c.body(robot, args.space.batch.body)
+        c.tune_envelopes()
+        args.command_line = _command_line(args)
     return args
+
+
+def _command_line(args: argparse.Namespace) -> str:
+    """The tune command as run (what the tuned file's header and the report quote)."""
+    import shlex
+
+    argv = sys.argv[1:] if sys.argv and sys.argv[0].endswith(("wbc-push", "cli.py", "__main__.py")) else []
+    return shlex.join([PROG, *argv]) if argv and argv[0] == "tune" else f"{PROG} tune --study {args.study}"
 
 
 def parse_args(argv: Sequence[str]) -> argparse.Namespace:

@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -227,3 +228,70 @@ def write_trials_report(out_dir: str | Path, rows: Sequence[Row], plan: TrialsPl
             "sensitivity": [{"feature": e["feature"], "log_odds_per_sd": e["fit"].slope, "z": e["fit"].z}
                             for e in entries[:SENSITIVITY_ROWS]],
             "worst": [{"trial_seed": int(r["trial_seed"]), "replay": replay_command(r, plan)} for r in worst[:WORST]]}
+
+
+def mcnemar_p(only_first: int, only_second: int) -> float:
+    """Exact two-sided McNemar p-value: the discordant pairs under "either file equally likely", a binomial
+    with p = 1/2 (the paired test for two files run on the same seeds)."""
+    n = only_first + only_second
+    if n == 0:
+        return 1.0
+    k = min(only_first, only_second)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
+    return min(1.0, 2.0 * tail)
+
+
+def write_comparison(out_dir: str | Path, plan: TrialsPlan, results: Sequence[tuple[str, Sequence[Row], float]],
+                     envelope: str | None = None) -> dict:
+    """`out_dir/comparison.md`: two task files on the same seeds (the same robots and pushes), side by side:
+    each one's success with its Wilson 95 % interval, per direction (and phase) too, and the paired counts
+    (recovered with one file only) with the exact McNemar p-value. Returns the figures (for `--json`)."""
+    out_dir = Path(out_dir)
+    (first, rows_a, _), (second, rows_b, _) = results
+    by_seed_b = {r["trial_seed"]: r for r in rows_b}
+    pairs = [(a, by_seed_b[a["trial_seed"]]) for a in rows_a if a["trial_seed"] in by_seed_b]
+    only_a = sum(1 for a, b in pairs if _ok(a) and not _ok(b))
+    only_b = sum(1 for a, b in pairs if _ok(b) and not _ok(a))
+    p = mcnemar_p(only_a, only_b)
+    sides = []
+    for tasks, rows, elapsed in results:
+        k, n, rate, low, high = rate_line(rows)
+        sides.append({"tasks": tasks, "trials": n, "recovered": k, "success": rate, "wilson_low": low,
+                      "wilson_high": high, "elapsed_s": round(elapsed, 1)})
+    a, b = sides
+    separated = a["success"] > b["wilson_high"] and b["success"] < a["wilson_low"]
+    push = (f"ΔV {', '.join(f'{f:g}' for f in plan.dv_fractions)} × the nominal dv_max of its direction"
+            + (f" (from {envelope})" if envelope else "") if plan.dv_fractions
+            else f"ΔV one of {', '.join(f'{v:g}' for v in plan.dv_values)} m/s")
+    lines = ["# Two task files on the same randomised trials", "",
+             f"- {len(pairs)} trials (seeds {plan.first_seed}-{plan.first_seed + plan.n - 1}), each with the same "
+             f"drawn robot (reality profile **{plan.profile}**) and push for both files; gait {plan.gait}, "
+             f"variant {plan.variant}, {push}",
+             "- reports of each: [tasks/report.md](tasks/report.md), [compare/report.md](compare/report.md)", "",
+             "| task file | recovered | rate | Wilson 95 % | wall (s) |", "|---|---|---|---|---|"]
+    for side in sides:
+        lines.append(f"| {side['tasks']} | {side['recovered']}/{side['trials']} | {_pct(side['success'])} | "
+                     f"{_pct(side['wilson_low'])} - {_pct(side['wilson_high'])} | {side['elapsed_s']:.0f} |")
+    verdict = ("**outside both intervals**: the first file's rate is above the second's interval and the second's "
+               "below the first's" if separated else
+               "the rates are not outside both intervals" + (" (the first file lower)" if a["success"] < b["success"]
+                                                              else ""))
+    lines += ["", f"- paired: {only_a} trials recovered only with {first}, {only_b} only with {second}; exact "
+              f"McNemar p = {p:.3g}", f"- {verdict}", "",
+              "## Per direction" + (" and phase" if plan.gait == "walk" else ""), "",
+              f"| {'phase | ' if plan.gait == 'walk' else ''}direction | {first} | {second} |",
+              "|" + "---|" * (4 if plan.gait == "walk" else 3)]
+    keys = ("phase", "direction_deg") if plan.gait == "walk" else ("direction_deg",)
+    groups_b = groups(rows_b, keys)
+    for key, group in groups(rows_a, keys).items():
+        cells = []
+        for g in (group, groups_b.get(key, [])):
+            gk, gn, _, glow, ghigh = rate_line(g)
+            cells.append(f"{gk}/{gn} ({_pct(glow)} - {_pct(ghigh)})")
+        lead = f"{key[0]:g} | " if plan.gait == "walk" else ""
+        lines.append(f"| {lead}{key[-1]:g}° | {cells[0]} | {cells[1]} |")
+    lines.append("")
+    path = out_dir / "comparison.md"
+    atomic_write_text(path, "\n".join(lines))
+    return {"files": sides, "paired_trials": len(pairs), "only_first": only_a, "only_second": only_b,
+            "mcnemar_p": p, "outside_both_intervals": separated, "report": str(path)}
