@@ -18,7 +18,7 @@ from wbc_push.config import shipped_names
 from wbc_push.extras import MissingExtraError, missing_extra
 
 REPO = Path(__file__).resolve().parent.parent
-EXTRA_MODULES = ("matplotlib", "imageio", "placo", "distributed", "cyclonedds")
+EXTRA_MODULES = ("matplotlib", "imageio", "placo", "distributed", "cyclonedds", "optuna")
 
 # Run first in a child interpreter: every import of an extra's module fails as it does where the extra is
 # not installed.
@@ -93,6 +93,17 @@ def test_the_dds_transport_without_cyclonedds_says_which_extra(tmp_path):
     assert "pip install 'wbc_push[dds]'" in result.stderr and "Traceback" not in result.stderr
 
 
+def test_tune_without_optuna_says_which_extra_before_anything_runs(tmp_path):
+    (tmp_path / "space.toml").write_text('[batch]\ndv_mps = [0.2]\n[params]\n'
+                                         '"wbc.com.weight" = { low = 10.0, high = 1000.0 }\n')
+    code = ("from wbc_push.cli import main\n"
+            "raise SystemExit(main(['tune', '--space', 'space.toml', '--out', 'o']))\n")
+    result = _python_without_extras(code, tmp_path)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.count("\n") == 1 and "pip install 'wbc_push[tune]'" in result.stderr, result.stderr
+    assert not (tmp_path / "o").exists()
+
+
 def test_the_tick_benchmark_without_placo_says_which_extra(tmp_path):
     code = ("import runpy; sys.argv = ['tick.py']\n"
             f"runpy.run_path({str(REPO / 'benchmarks' / 'tick.py')!r}, run_name='__main__')")
@@ -124,12 +135,13 @@ def test_the_wheel_ships_the_robot_and_task_files_and_no_extra_in_its_core(tmp_p
         assert shipped, kind
         assert {f"wbc_push/{kind}/{name}.toml" for name in shipped} <= names
     assert "wbc_push/tasks/default.toml" in names and "wbc_push/robots/g1.toml" in names
+    assert "wbc_push/tasks/spaces/default.toml" in names          # wbc-push tune's search space
     requires = [line.split(":", 1)[1].strip() for line in metadata.splitlines() if line.startswith("Requires-Dist:")]
     core = [r for r in requires if "extra ==" not in r]
     assert any(r.startswith("mujoco") for r in core) and any(r.startswith("pin") for r in core)
     assert not [r for r in core if r.split("=")[0].split(">")[0].split("<")[0].strip() in EXTRA_MODULES]
     extras = {line.split(":", 1)[1].strip() for line in metadata.splitlines() if line.startswith("Provides-Extra:")}
-    assert {"plots", "bench", "distributed", "dds", "dev"} <= extras
+    assert {"plots", "bench", "distributed", "dds", "tune", "dev"} <= extras
 
 
 @pytest.mark.slow

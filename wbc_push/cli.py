@@ -274,6 +274,10 @@ def _compare_trials(args: argparse.Namespace, plan, out: Path) -> int:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
+    from wbc_push.extras import require
+
+    require("optuna", "wbc-push tune")
+    import wbc_push.analysis.tune_report  # noqa: F401  (the report's matplotlib: missing, say so before the study)
     from wbc_push.tune import TuneSettings, run_study, validation_command
 
     settings = TuneSettings(space=args.space, study=args.study, storage=args.storage, out_dir=Path(args.out),

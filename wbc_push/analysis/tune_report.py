@@ -23,16 +23,17 @@ from typing import Any
 from wbc_push.extras import missing_extra
 from wbc_push.output import atomic_write_bytes, atomic_write_text
 
+try:
+    import matplotlib
+except ModuleNotFoundError as exc:
+    raise missing_extra(exc, "wbc-push tune's report") from exc
+
 DPI = 100
 TOP = 10                 # best candidates listed
 PARALLEL_KEYS = 8        # keys in the parallel-coordinate figure (the most important ones)
 
 
 def _pyplot():
-    try:
-        import matplotlib
-    except ModuleNotFoundError as exc:
-        raise missing_extra(exc, "wbc-push tune's report") from exc
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
