@@ -818,8 +818,10 @@ def _progress_line(c: _Candidate, verdict: str, state: dict, total: int, study, 
     eta = eta_seconds(elapsed, state["done_here"], remaining, parallel)
     k, s, size = c.recovered, c.finished, c.size
     if verdict == "complete":
-        value = score(k, size, c.mean("cog_excursion_m")) if settings.multi is None else k / size
-        what = f"score {value:.4f} ({k}/{size} recovered)"
+        if settings.multi is None:
+            what = f"score {score(k, size, c.mean('cog_excursion_m')):.4f} ({k}/{size} recovered)"
+        else:
+            what = f"success {k / size:.4f} ({k}/{size} recovered), {settings.multi} {_second(c, settings):.4g}"
     elif verdict == "pruned":
         what = f"pruned after {s}/{size} ({k} recovered: at most {score_bound(k, s, size):.4f})"
     else:

@@ -1,6 +1,7 @@
 """The report of a `wbc-push tune` study: `OUT/<study>/report.md` and PNG figures.
 
-- the history: every candidate's score (or success rate) in the order run, with the best so far;
+- the history: every candidate's score (or success rate) in the order run, a pruned one's share of
+  recovered pushes when it was stopped, and the best so far;
 - the parameter importances (PED-ANOVA, optuna's evaluator that needs no scikit-learn) over the completed
   candidates;
 - the parallel coordinates of the completed candidates over the most important keys (all keys are many);
@@ -60,10 +61,8 @@ def _figures(folder: Path, study: Any, multi: str | None, importances: dict[str,
     _pyplot()
     target = (lambda t: t.values[0]) if multi else None
     name = "success rate" if multi else "score"
-    figures: list[Path] = []
-    drawers: list[tuple[str, Any]] = [
-        ("history.png", lambda: ovm.plot_optimization_history(study, target=target, target_name=name)),
-    ]
+    figures: list[Path] = [history_figure(study, multi, folder / "history.png")]
+    drawers: list[tuple[str, Any]] = []
     if importances:
         drawers.append(("importances.png", lambda: ovm.plot_param_importances(
             study, evaluator=_evaluator(), target=target, target_name=name)))
@@ -81,6 +80,42 @@ def _figures(folder: Path, study: Any, multi: str | None, importances: dict[str,
                 continue
         figures.append(_save(axes, folder / file))
     return figures
+
+
+def history_figure(study: Any, multi: str | None, path: Path) -> Path:
+    """Every candidate in the order run: a completed one's score (or success rate), a pruned one's share of
+    recovered pushes when it was stopped, the best so far as a line. (Optuna's own history figure shows only
+    the completed ones.)"""
+    from optuna.trial import TrialState
+
+    plt = _pyplot()
+    _, ax = plt.subplots(figsize=(10, 5))
+    done, pruned, best_x, best_y = [], [], [], []
+    best = -math.inf
+    for t in study.get_trials(deepcopy=False):
+        if t.state == TrialState.COMPLETE:
+            value = t.values[0]
+            done.append((t.number, value))
+            best = max(best, value)
+        elif t.state == TrialState.PRUNED and t.user_attrs.get("pushes"):
+            pruned.append((t.number, t.user_attrs["recovered"] / t.user_attrs["pushes"]))
+        if math.isfinite(best):
+            best_x.append(t.number)
+            best_y.append(best)
+    if done:
+        ax.plot(*zip(*done, strict=True), "o", color="tab:blue", label="completed: score" if not multi
+                else "completed: success rate")
+    if pruned:
+        ax.plot(*zip(*pruned, strict=True), "v", color="tab:gray", alpha=0.6,
+                label="pruned: its share recovered when stopped")
+    if best_x:
+        ax.step(best_x, best_y, where="post", color="tab:red", label="best so far")
+    ax.set_xlabel("candidate (optuna trial number)")
+    ax.set_ylabel("success rate" if multi else "score = (k − τ) / B")
+    ax.set_title(f"study {study.study_name}")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
+    return _save(ax, path)
 
 
 def _evaluator():
