@@ -110,6 +110,18 @@ def test_a_bad_space_names_the_file_the_key_and_what_is_allowed(tmp_path, params
     assert allowed in caught.value.expected
 
 
+def test_an_integer_key_and_a_scaled_scalar_key_are_written_as_such(tmp_path):
+    path = write_space(tmp_path, '"wbc.solver_max_iter" = { low = 100, high = 400, type = "int" }\n'
+                                 '"wbc.com.weight" = { low = 0.5, high = 2.0, scale = true }\n')
+    space = load_space(str(path))
+    values = space.values({"wbc.solver_max_iter": 250, "wbc.com.weight": 1.5})
+    assert values == {"wbc.solver_max_iter": 250, "wbc.com.weight": 150.0}
+    tuned = tmp_path / "tuned.toml"
+    tuned.write_text(tuned_text("default", values))
+    assert load_tasks(str(tuned)).wbc.solver_max_iter == 250
+    assert base_samples(space) == {"wbc.solver_max_iter": 200, "wbc.com.weight": 1.0}
+
+
 def test_a_space_table_nothing_reads_and_a_bad_batch_are_errors(tmp_path):
     path = write_space(tmp_path, batch="sizes = 3")
     with pytest.raises(ConfigError, match=r"batch.sizes.*a known key"):

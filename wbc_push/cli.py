@@ -278,7 +278,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
     require("optuna", "wbc-push tune")
     import wbc_push.analysis.tune_report  # noqa: F401  (the report's matplotlib: missing, say so before the study)
-    from wbc_push.tune import TuneSettings, run_study, validation_command
+    from wbc_push.tune import TuneSettings, run_study, validation_commands
 
     settings = TuneSettings(space=args.space, study=args.study, storage=args.storage, out_dir=Path(args.out),
                             trials=args.trials, batch=args.batch, robot=args.robot, profile=args.profile,
@@ -295,7 +295,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
           + (f" score {summary['best_score']:.4f}" if "best_score" in summary else "")
           + f"; {summary['elapsed_s']:.0f} s; tuned file {summary['tuned']}; report {summary['report']}")
     if summary["tuned"]:
-        print(f"held-out validation: {validation_command(settings, Path(summary['tuned']))}")
+        for line in validation_commands(settings, Path(summary["tuned"])):
+            print(f"held-out validation: {line}")
     return 0
 
 

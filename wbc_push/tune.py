@@ -835,20 +835,41 @@ def _progress_line(c: _Candidate, verdict: str, state: dict, total: int, study, 
             f"elapsed {duration_text(elapsed)}  ETA {duration_text(eta)}")
 
 
-def validation_command(settings: TuneSettings, tuned: Path, n: int = 300, first_seed: int = 0) -> str:
-    """The held-out comparison of the tuned file with its base: `wbc-push trials --compare`, other seeds."""
+def validation_commands(settings: TuneSettings, tuned: Path, n: int = 300, first_seed: int = 0) -> list[str]:
+    """The held-out comparison of the tuned file with its base, one per gait of the batch: `wbc-push trials
+    --compare` on other seeds (0 on; the shipped space's batch is at 1000000 on)."""
+    gaits = dict.fromkeys(settings.space.batch.gaits)
+    return [validation_command(settings, tuned, gait, n, first_seed) for gait in gaits]
+
+
+def validation_command(settings: TuneSettings, tuned: Path, gait: str, n: int = 300, first_seed: int = 0) -> str:
+    """`validation_commands`' command for one gait."""
     b = settings.space.batch
-    gait = b.gaits[0]
     argv = ["wbc-push", "trials", "--tasks", str(tuned), "--compare", settings.space.base, "--robot", settings.robot,
             "--profile", settings.profile, "--gait", gait, "--n", str(n), "--first-seed", str(first_seed),
             "--directions", ",".join(f"{d:g}" for d in b.directions), "--push-duration", f"{b.push_duration:g}"]
     if b.dv_fractions:
         argv += ["--dv-fraction", ",".join(f"{f:g}" for f in b.dv_fractions)]
-        if settings.envelopes:
-            argv += ["--envelope", settings.envelopes[0]]
+        envelope = _envelope_of(settings, gait)
+        if envelope is not None:
+            argv += ["--envelope", envelope]
     else:
         argv += ["--dv", ",".join(f"{v:g}" for v in b.dv_values)]
     if gait == "walk":
         argv += ["--phases", ",".join(f"{p:g}" for p in b.phases), "--steps", str(b.steps)]
-    argv += ["--out", str(settings.out_dir / f"{settings.study}-validate")]
+    suffix = "" if len(set(b.gaits)) == 1 else f"-{gait}"
+    argv += ["--out", str(settings.out_dir / f"{settings.study}-validate{suffix}")]
     return shlex.join(argv)
+
+
+def _envelope_of(settings: TuneSettings, gait: str) -> str | None:
+    """The --envelope CSV that gave `gait`'s nominal dv_max."""
+    from wbc_push.trials import nominal_envelope
+
+    for path in settings.envelopes:
+        try:
+            if nominal_envelope(path, gait) == tuple(settings.nominal.get(gait, ())):
+                return path
+        except (OSError, ValueError):
+            continue
+    return None

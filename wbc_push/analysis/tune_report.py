@@ -114,7 +114,8 @@ def history_figure(study: Any, multi: str | None, path: Path) -> Path:
     ax.set_ylabel("success rate" if multi else "score = (k − τ) / B")
     ax.set_title(f"study {study.study_name}")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best")
+    if done or pruned:
+        ax.legend(loc="best")
     return _save(ax, path)
 
 
@@ -162,7 +163,7 @@ def write_tune_report(folder: Path, study: Any, settings: Any, best: Any, tuned:
     """Write `folder/report.md` and its figures; returns the report's path."""
     from optuna.trial import TrialState
 
-    from wbc_push.tune import candidate_count, validation_command
+    from wbc_push.tune import candidate_count, validation_commands
 
     trials = study.get_trials(deepcopy=False)
     counts = {s.name.lower(): sum(1 for t in trials if t.state == s)
@@ -206,8 +207,9 @@ def write_tune_report(folder: Path, study: Any, settings: Any, best: Any, tuned:
             imp = importances.get(p.key)
             lines.append(f"| {p.key} | {_fmt(p.base)} | {_fmt(values[p.key])} | "
                          f"{'—' if imp is None else f'{imp:.3f}'} |")
-        lines += ["", "Held-out validation (other seeds, the same pushes for both files, Wilson intervals):", "",
-                  f"    {validation_command(settings, tuned) if tuned else ''}", ""]
+        lines += ["", "Held-out validation (other seeds, the same pushes for both files, Wilson intervals):", ""]
+        lines += [f"    {command}" for command in (validation_commands(settings, tuned) if tuned else [])]
+        lines.append("")
     complete = [t for t in trials if t.state == TrialState.COMPLETE]
     ranked = sorted(complete, key=lambda t: (-t.values[0], t.values[-1] if multi else 0.0, t.number))[:TOP]
     if ranked:
