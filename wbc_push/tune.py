@@ -671,10 +671,8 @@ def run_study(settings: TuneSettings, command: str = "wbc-push tune", progress: 
         storage = open_storage(settings.storage)
         directions = ["maximize", "minimize"] if settings.multi else ["maximize"]
         existing = [s.study_name for s in optuna.get_all_study_summaries(storage)]
-        sampler = optuna.samplers.TPESampler(seed=settings.sampler_seed)
         if settings.study in existing:
-            study = optuna.load_study(study_name=settings.study, storage=storage, sampler=sampler,
-                                      pruner=BoundPruner())
+            study = optuna.load_study(study_name=settings.study, storage=storage, pruner=BoundPruner())
             old = study.user_attrs.get(STUDY_ATTR)
             new = settings.record()
             for key in new:
@@ -684,7 +682,7 @@ def run_study(settings: TuneSettings, command: str = "wbc-push tune", progress: 
                                      "or use another --study")
         else:
             study = optuna.create_study(study_name=settings.study, storage=storage, directions=directions,
-                                        sampler=sampler, pruner=BoundPruner())
+                                        pruner=BoundPruner())
             study.set_user_attr(STUDY_ATTR, settings.record())
             base = base_samples(space)
             if base is not None:     # the first candidate is the base itself: the study's evidence of its score
@@ -703,7 +701,7 @@ def run_study(settings: TuneSettings, command: str = "wbc-push tune", progress: 
         rows_file = RowFile(folder / "trials.csv", ROW_FIELDS)
         kept = rows_file.read()
         candidates: dict[int, _Candidate] = {}
-        state = {"finished": finished, "asked": 0, "done_here": 0, "started": time.monotonic()}
+        state = {"finished": finished, "done_here": 0, "started": time.monotonic()}
         total = settings.trials
         parallel = max(1, settings.workers)
 
