@@ -137,14 +137,17 @@ OPTIONS = {        # each command's options with a value, and its flags
                   "--out", *POSE), ("--noise", "--independent-searches", "--resume")),
     "trials": (("--robot", "--tasks", "--gait", "--profile", "--variant", "--n", "--first-seed", "--directions",
                 "--phases", "--dv-fraction", "--dv", "--envelope", "--body", "--push-duration", "--steps", "--workers",
-                "--executor", "--scheduler", "--out", "--without"), ("--resume",)),
+                "--executor", "--scheduler", "--out", "--without", "--compare"), ("--resume",)),
+    "tune": (("--space", "--base", "--robot", "--profile", "--trials", "--study", "--storage", "--batch", "--envelope",
+              "--multi", "--sampler-seed", "--workers", "--executor", "--scheduler", "--out"), ("--multi",)),
 }
 FOREIGN = ("--nosuch", "-x", "--dv", "--duration", "--variants", "--out", "--log", "--phase")
 WORDS = ("g1", "default", "paper", "table1", "full", "no-regulator", "no-stepping", "pd", "stand", "walk",
          "pelvis", "torso_link", "nosuch", "process", "dask", "tcp://127.0.0.1:1", "full,pd", "full,no-stepping",
          "0,0.5", "0.25,1", "0,nan", "", " ", "x.toml", "wbc_push/tasks/default.toml", "wbc_push/robots/g1.toml",
          "/nonexistent/x.npz", "out/x", "/proc/1/x", "--", "-", "-1", "=", "x" * 300, "x" * 300 + "/y",
-         "x" * 300 + ".toml", "a\0b", "sim2real", "0,180", "0.7", "0.5,0.7", "latency", "imu,imu")
+         "x" * 300 + ".toml", "a\0b", "sim2real", "0,180", "0.7", "0.5,0.7", "latency", "imu,imu",
+         "am-decay", "zmp-excursion", "journal:/nonexistent/j.journal", "sqlite:///x.db")
 
 
 def numbers() -> st.SearchStrategy[str]:
