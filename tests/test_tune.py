@@ -339,3 +339,23 @@ def test_trials_compare_must_be_another_valid_task_file(tmp_path, capsys):
     assert "--compare: a task file other than --tasks" in capsys.readouterr().err
     assert main([*common, "--compare", "nope"]) == 2
     assert "--compare: one of" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kind", ["sqlite", "journal"])
+def test_a_candidate_left_running_is_failed_and_queued_again_once(tmp_path, kind):
+    from wbc_push.tune import recover_interrupted
+
+    url = f"sqlite:///{tmp_path / 's.db'}" if kind == "sqlite" else f"journal:{tmp_path / 's.journal'}"
+    study = optuna.create_study(study_name="s", storage=open_storage(url), direction="maximize")
+    trial = study.ask()
+    trial.suggest_float("x", 0.0, 1.0)                  # then the process is killed: left RUNNING
+    study = optuna.load_study(study_name="s", storage=open_storage(url))   # the rerun
+    assert recover_interrupted(study) == [0]
+    states = [t.state for t in study.get_trials()]
+    assert states == [optuna.trial.TrialState.FAIL, optuna.trial.TrialState.WAITING]
+    retry = study.ask()                                  # the retry: the same parameters ...
+    assert retry.suggest_float("x", 0.0, 1.0) == trial.params["x"] and retry.number == 1
+    study = optuna.load_study(study_name="s", storage=open_storage(url))   # ... killed again
+    assert recover_interrupted(study) == [1]
+    assert [t.state for t in study.get_trials()] == [optuna.trial.TrialState.FAIL] * 2     # not queued a third time
+    assert candidate_count(study) == (1, 0)
