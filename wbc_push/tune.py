@@ -778,7 +778,9 @@ def run_study(settings: TuneSettings, command: str = "wbc-push tune", progress: 
             run_jobs(first, evaluate, on_result, settings.workers, settings.executor, settings.scheduler, stream,
                      "tune", "batch trial")
         elapsed = time.monotonic() - state["started"]
-        study.set_user_attr("wall_s_" + str(len(study.trials)), round(elapsed, 1))
+        if state["done_here"]:     # the wall time of every run that evaluated candidates, for the report
+            runs = sum(1 for k in study.user_attrs if k.startswith("wall_s_"))
+            study.set_user_attr(f"wall_s_run{runs + 1}", round(elapsed, 1))
         best = best_trial(study, settings.multi)
         tuned = write_tuned(settings, best, command) if best is not None else None
         from wbc_push.analysis.tune_report import write_tune_report

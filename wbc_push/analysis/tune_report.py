@@ -191,8 +191,8 @@ def write_tune_report(folder: Path, study: Any, settings: Any, best: Any, tuned:
              f"- candidates: {finished} finished of {settings.trials} ({counts['complete']} complete, "
              f"{counts['pruned']} pruned, {counts['fail']} failed; {len(trials)} optuna trials with the retries); "
              f"{pushes} batch trials run in all ({size * finished} without pruning)",
-             f"- wall time: this run {elapsed_s:.0f} s on {settings.workers} worker(s)"
-             + (f"; all runs of the study {sum(wall):.0f} s" if len(wall) > 1 else ""), ""]
+             f"- wall time: this run {elapsed_s:.0f} s on {settings.workers} worker(s); the study's "
+             f"{len(wall)} run(s) that evaluated candidates {sum(wall):.0f} s in all", ""]
     if best is not None:
         lines += [f"## The tuned candidate: #{best.number}", "",
                   f"- {'score' if multi is None else 'success / ' + multi}: {_value_text(best, multi)}"
