@@ -198,8 +198,9 @@ def write_tune_report(folder: Path, study: Any, settings: Any, best: Any, tuned:
                   f"- {'score' if multi is None else 'success / ' + multi}: {_value_text(best, multi)}"
                   f" ({best.user_attrs.get('recovered')}/{size} recovered, mean COG excursion "
                   f"{_fmt(best.user_attrs.get('cog_excursion_m'))} m, AM decay "
-                  f"{_fmt(best.user_attrs.get('am_decay_s'))} s, ZMP excursion "
-                  f"{_fmt(best.user_attrs.get('zmp_excursion_m'))} m)",
+                  f"{_fmt(best.user_attrs.get('am_decay_s'))} s"
+                  + (f", ZMP excursion {_fmt(best.user_attrs['zmp_excursion_m'])} m"
+                     if best.user_attrs.get("zmp_excursion_m") is not None else "") + ")",
                   f"- tuned task file: `{tuned}` (extends {space.base}, only the tuned keys)", "",
                   "| key | base | tuned | importance |", "|---|---|---|---|"]
         values = space.values(best.params)
