@@ -268,7 +268,8 @@ def write_comparison(out_dir: str | Path, plan: TrialsPlan, results: Sequence[tu
              f"drawn robot (reality profile **{plan.profile}**) and push for both files; gait {plan.gait}, "
              f"variant {plan.variant}, {push}",
              "- reports of each: [tasks/report.md](tasks/report.md), [compare/report.md](compare/report.md)", "",
-             "| task file | recovered | rate | Wilson 95 % | wall (s) |", "|---|---|---|---|---|"]
+             "| task file | recovered | rate | Wilson 95 % | wall of this run (s; 0: resumed) |",
+             "|---|---|---|---|---|"]
     for side in sides:
         lines.append(f"| {side['tasks']} | {side['recovered']}/{side['trials']} | {_pct(side['success'])} | "
                      f"{_pct(side['wilson_low'])} - {_pct(side['wilson_high'])} | {side['elapsed_s']:.0f} |")
