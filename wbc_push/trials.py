@@ -131,7 +131,7 @@ def csv_fields(plan: TrialsPlan) -> tuple[str, ...]:
     return (*BASE_FIELDS, *reality_columns(plan))
 
 
-def _exact(value: object) -> str:
+def csv_cell(value: object) -> str:
     """A CSV cell: floats as `repr` (they read back bit for bit), None as empty."""
     if value is None:
         return ""
@@ -281,7 +281,7 @@ def run_trials(plan: TrialsPlan, out_dir: str | Path, resume: bool = False, work
 
         def record(row: dict) -> list:
             nonlocal n_done, evaluated, recovered
-            text = {k: _exact(row.get(k)) for k in fields}
+            text = {k: csv_cell(row.get(k)) for k in fields}
             rows_file.append([text[k] for k in fields])
             done[int(row["trial_seed"])] = text
             n_done += 1

@@ -594,16 +594,6 @@ class _Candidate:
         return sum(values) / len(values) if values else None
 
 
-def _text(value: object) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "1" if value else "0"
-    if isinstance(value, float):
-        return repr(value)
-    return str(value)
-
-
 def suggest(trial, space: SearchSpace) -> dict[str, float]:
     """The candidate's sampled numbers (an enqueued retry gets its fixed ones back)."""
     out = {}
@@ -661,6 +651,8 @@ def run_study(settings: TuneSettings, command: str = "wbc-push tune", progress: 
               evaluate=None) -> dict:
     """Run (or continue) the study until it has `settings.trials` candidates (module docstring); write the tuned
     file and the report. Returns a summary (for `--json`). `evaluate` replaces `BatchEvaluator` (tests)."""
+    from wbc_push.trials import csv_cell
+
     optuna = require("optuna", "wbc-push tune")
 
     stream: TextIO | None = sys.stderr if progress is True else (progress or None)
@@ -741,7 +733,7 @@ def run_study(settings: TuneSettings, command: str = "wbc-push tune", progress: 
                 print(_progress_line(c, verdict, state, total, study, settings, parallel), file=stream, flush=True)
 
         def on_result(row: dict) -> list:
-            rows_file.append([_text(row.get(k)) for k in ROW_FIELDS])
+            rows_file.append([csv_cell(row.get(k)) for k in ROW_FIELDS])
             c = candidates.get(row["candidate"])
             if c is None or c.closed:
                 return next_job()
