@@ -332,7 +332,7 @@ class Locomotion:
         g = self.gait_config
         self.gait.replace_pattern(est.t, self._pattern(self._walk_plan), g.double_support + g.single_support)
         self._walk_goal = leading + 0.5 * across
-        self._walk_steps_total = steps_done + 1
+        self._walk_steps_total = steps_done       # (as n_steps: the closing step not counted)
         self._goal_corrected = True
 
     def _step_on_to_goal(self, est: EstimatedState) -> None:
