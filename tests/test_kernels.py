@@ -1,4 +1,4 @@
-"""The tick's arithmetic against the outputs of the code before its kernels (tests/data/tick_reference.npz, made
+"""The tick's arithmetic against the outputs of the code before its kernels (tests/data/tick_reference.json.gz, made
 by tests/data/make_tick_reference.py from a closed loop with sensor noise, a push and two walking steps).
 
 The stored samples replayed into a new controller must give the estimator's outputs and the QP problems to
@@ -30,8 +30,7 @@ def _reference_module():
 @pytest.fixture(scope="module")
 def replayed():
     ref = _reference_module()
-    with np.load(DATA / "tick_reference.npz") as stored:
-        data = dict(stored)
+    data = ref.load_reference()
     stacked, problems = ref.replay(ref.states_of(data), load_robot("g1"), ref.tasks_of_reference(),
                                    float(data["period"]))
     return ref, data, stacked, problems

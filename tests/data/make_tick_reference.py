@@ -1,4 +1,4 @@
-"""Records `tick_reference.npz` for tests/test_kernels.py: a short closed loop's sensor samples and what the
+"""Records `tick_reference.json.gz` for tests/test_kernels.py: a short closed loop's sensor samples and what the
 controller made of them, to check that a rewrite of the tick's arithmetic (compiled kernels, fewer model
 calls) gives the same numbers.
 
@@ -20,6 +20,7 @@ them to rounding. The QP's answer depends on the warm start too: to the solver's
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +31,7 @@ from wbc_push.sim.simulation import Simulation
 from wbc_push.taskfile import TaskConfig, load_tasks
 from wbc_push.types import PushSpec, RobotState
 
-OUT = Path(__file__).with_name("tick_reference.npz")
+OUT = Path(__file__).with_name("tick_reference.json.gz")   # JSON floats round-trip exactly
 FEET = ("left", "right")
 TICKS = 660
 WALK_TICK = 200
@@ -38,6 +39,20 @@ EVERY = 3
 PROBLEM_TICKS = (150, 260, 450, 600)
 STATE_FIELDS = ("q", "dq", "tau", "imu_quat", "imu_gyro", "imu_acc")
 PROBLEM_FIELDS = ("H", "g", "A", "b", "C", "lower", "upper", "lb", "ub")
+
+
+def _stored_arrays():
+    """make_warm_start_sequence.py as a module: its `save` and `load` (arrays as gzipped JSON) serve here too."""
+    spec = importlib.util.spec_from_file_location("make_warm_start_sequence",
+                                                  Path(__file__).with_name("make_warm_start_sequence.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def load_reference(path: Path = OUT) -> dict[str, np.ndarray]:
+    """The stored arrays (`record`'s)."""
+    return _stored_arrays().load(path)
 
 
 def tasks_of_reference() -> TaskConfig:
@@ -122,7 +137,7 @@ def record(robot: RobotSpec, tasks: TaskConfig) -> dict[str, np.ndarray]:
 if __name__ == "__main__":
     g1, tasks = load_robot("g1"), tasks_of_reference()
     arrays = record(g1, tasks)
-    np.savez_compressed(OUT, **arrays)
+    _stored_arrays().save(arrays, OUT)
     single = arrays["qp_stance"].sum(axis=1) == 1
     print(f"{OUT}: {len(arrays['t'])} ticks, {int(single.sum()) * EVERY} in single support, "
           f"{OUT.stat().st_size} bytes")
