@@ -26,6 +26,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from wbc_push.config import KIND_NAMES, ConfigError, resolve_data_file, shipped_names
 from wbc_push.envelope import EXECUTORS
@@ -797,24 +798,25 @@ class _Checker:
             raise self.fail(flag, f"one of {shipped_names(kind)} or the path of a {KIND_NAMES[kind]} file (.toml)",
                             text) from None
 
-    def robot(self) -> RobotSpec:
-        text = self.args.robot
-        self._data_file("robots", "--robot", text)
+    def _loaded(self, kind: str, flag: str, text: str, load: Callable[[str], Any], what: str) -> Any:
+        """`text` names a shipped file of `kind` or the path of one (`_data_file`), and `load` reads it; its
+        `ConfigError` becomes `flag`'s error, "a valid `what`"."""
+        self._data_file(kind, flag, text)
         try:
-            return load_robot(text)
+            return load(text)
         except ConfigError as exc:
-            raise self.fail("--robot", f"a valid robot file: {exc}") from None
+            raise self.fail(flag, f"a valid {what}: {exc}") from None
+
+    def robot(self) -> RobotSpec:
+        return self._loaded("robots", "--robot", self.args.robot, load_robot, "robot file")
 
     def tasks(self, table: str | None = None) -> TaskConfig:
-        text = self.args.tasks
-        self._data_file("tasks", "--tasks", text)
-        try:
+        def load(text: str) -> TaskConfig:
             tasks = load_tasks(text)
             if table is not None:
                 task_table(tasks, table)
-        except ConfigError as exc:
-            raise self.fail("--tasks", f"a valid task file: {exc}") from None
-        return tasks
+            return tasks
+        return self._loaded("tasks", "--tasks", self.args.tasks, load, "task file")
 
     def body(self, robot: RobotSpec, body: str | None = None) -> str:
         if body is not None:        # a file's body (tune: the space's [batch] body)
@@ -827,11 +829,7 @@ class _Checker:
     def compare(self) -> None:
         """trials --compare: a valid task file, not the one of --tasks."""
         text = self.args.compare
-        self._data_file("tasks", "--compare", text)
-        try:
-            load_tasks(text)
-        except ConfigError as exc:
-            raise self.fail("--compare", f"a valid task file: {exc}") from None
+        self._loaded("tasks", "--compare", text, load_tasks, "task file")
         if resolve_data_file("tasks", text).resolve() == resolve_data_file("tasks", self.args.tasks).resolve():
             raise self.fail("--compare", "a task file other than --tasks", text)
 
@@ -895,12 +893,7 @@ class _Checker:
         """--profile: a shipped reality profile or the path of one, valid."""
         from wbc_push.sim.reality import load_profile
 
-        text = self.args.profile
-        self._data_file("reality", "--profile", text)
-        try:
-            load_profile(text)
-        except ConfigError as exc:
-            raise self.fail("--profile", f"a valid reality profile: {exc}") from None
+        self._loaded("reality", "--profile", self.args.profile, load_profile, "reality profile")
 
     def without(self) -> None:
         """--without: distinct tables of a reality profile, and only with --profile."""
