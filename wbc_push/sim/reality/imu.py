@@ -129,18 +129,17 @@ class ImuModel:
         mujoco.mju_rotVecQuat(out, np.ascontiguousarray(v, dtype=float), inverse)
         return out
 
-    def gyro(self, omega_model: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        out = self._to_sensor(omega_model)
-        if self.gyro_bias.any():
-            out = out + self.gyro_bias
-        if self.gyro_noise > 0.0:
-            out = out + rng.normal(0.0, self.gyro_noise, 3)
+    def _sensed(self, v: np.ndarray, bias: np.ndarray, noise: float, rng: np.random.Generator) -> np.ndarray:
+        """Mᵀ v + b + n, n ~ N(0, noise² I): a rate or specific-force sensor's reading."""
+        out = self._to_sensor(v)
+        if bias.any():
+            out = out + bias
+        if noise > 0.0:
+            out = out + rng.normal(0.0, noise, 3)
         return out
 
+    def gyro(self, omega_model: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return self._sensed(omega_model, self.gyro_bias, self.gyro_noise, rng)
+
     def accelerometer(self, acc_model: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        out = self._to_sensor(acc_model)
-        if self.acc_bias.any():
-            out = out + self.acc_bias
-        if self.acc_noise > 0.0:
-            out = out + rng.normal(0.0, self.acc_noise, 3)
-        return out
+        return self._sensed(acc_model, self.acc_bias, self.acc_noise, rng)
