@@ -89,3 +89,34 @@ def test_the_push_direction_is_relative_to_the_heading():
         assert state.push_class is PushClass.BACK
         left = 0.05 * np.array([np.sin(np.radians(heading)), -np.cos(np.radians(heading))])   # CMP to the right
         assert monitor.update(0.002, left, np.zeros(2), heading).direction_deg == pytest.approx(90.0, abs=1e-9)
+
+
+def test_the_expected_separation_of_a_plan_that_accelerates_like_a_lipm_is_zero():
+    """A plan whose IMU moves with the COG and whose force is the LIPM's has CMP = ZMP: nothing to discount."""
+    from wbc_push.cmp import expected_separation
+    from wbc_push.wbc.qp import PlannedReading
+    mass, com, zmp, fz = 35.0, np.array([0.05, 0.02, 0.7]), np.array([0.1, -0.03]), 35.0 * 9.81
+    acceleration = 9.81 * (com[:2] - zmp) / com[2]
+    planned = PlannedReading(zmp, np.array([*(mass * acceleration), fz]), np.array([*acceleration, 0.0]))
+    assert expected_separation(com, mass, planned) == pytest.approx([0.0, 0.0], abs=1e-12)
+    pushed = PlannedReading(zmp, planned.force, np.array([acceleration[0] + 1.0, acceleration[1], 0.0]))
+    assert expected_separation(com, mass, pushed)[0] == pytest.approx(-mass * 1.0 * com[2] / fz)
+
+
+def test_while_walking_the_monitor_sees_less_than_the_walk_s_own_separation(g1, tasks):
+    """A nominal walk with no push: CMP − ZMP less the plan's own is smaller than CMP − ZMP (the swing leg's
+    momentum and its pull on the COG against the pelvis IMU), and no push is declared."""
+    from wbc_push.sim.trial import TrialRun
+    run = TrialRun(TrialSpec(gait="walk", steps=2, duration=3.2), g1, tasks)
+    raw, seen = [], []
+    while not run.done:
+        run.tick()
+        info = run.controller.last_info
+        if info is None or info.locomotion.mode.name != "WALK" or info.estimate.t < 1.5:
+            continue
+        separation = info.sensing.cmp - info.estimate.zmp
+        raw.append(np.hypot(*separation))
+        seen.append(np.hypot(*(separation - info.sensing.expected_separation)))
+    assert len(seen) > 500
+    assert np.sqrt(np.mean(np.square(seen))) < 0.5 * np.sqrt(np.mean(np.square(raw)))
+    assert run.controller.push_sensing.monitor.detections == 0

@@ -32,6 +32,7 @@ def test_default_task_file_loads(tasks):
      "R = [[1e-6, 0.0, 0.0], [0.0, -1e-4, 0.0], [0.0, 0.0, 10.0]]", "estimation.kalman.R"),
     ("off_fraction_of_weight = 0.05", "off_fraction_of_weight = 0.5", "estimation.contact.off_fraction_of_weight"),
     ("final_hold_s = 1.0", "final_hold_s = 1.5", "gait.final_hold_s"),
+    ('expected_motion = "walking"', 'expected_motion = "sometimes"', "push_monitor.expected_motion"),
 ])
 def test_broken_task_file_names_key(tmp_path, old, new, key):
     text = DEFAULT_FILE.read_text()

@@ -279,3 +279,29 @@ def test_a_reused_problem_equals_a_fresh_one_after_other_stances_and_a_new_postu
         expected, got = fresh.build(terms, stance), reused.build(terms, stance)
         for field in dataclasses.fields(expected):
             assert np.array_equal(getattr(expected, field.name), getattr(got, field.name)), (stance, field.name)
+
+
+def test_the_planned_reading_is_the_imu_acceleration_pinocchio_gives_for_the_planned_motion(g1, tasks):
+    """`planned_reading`'s IMU acceleration (a rigid-body formula on the base) equals pinocchio's classical
+    acceleration of the IMU frame for (q, v, a); its force and ZMP are the planned wrenches' (eq. 4)."""
+    qp = _standing_qp(g1, tasks.wbc)
+    rng = np.random.default_rng(3)
+    terms = _terms(g1, qp, rng, joint_noise=0.05, velocity_noise=0.5)
+    terms.v[:6] = rng.standard_normal(6) * 0.4
+    terms = compute_model_terms(g1.model, g1.model.createData(), terms.q, terms.v, qp.contact_frames,
+                                qp.orientation_frames)
+    sol = qp.solve(terms, _references(terms))
+    assert sol.ok, sol.status
+    data = g1.model.createData()
+    pin.forwardKinematics(g1.model, data, terms.q, terms.v, sol.acceleration)
+    imu = g1.model.getFrameId(g1.imu_link)
+    expected = pin.getFrameClassicalAcceleration(g1.model, data, imu, pin.LOCAL_WORLD_ALIGNED).linear
+    reading = sol.expected
+    assert reading.imu_acceleration == pytest.approx(expected, abs=1e-9)
+    frames = {f.name: f.sole_frame for f in g1.feet}
+    world = sum(terms.contacts[frames[name]].rotation @ w[:3] for name, w in sol.wrenches.items())
+    assert reading.force == pytest.approx(world, abs=1e-9)
+    soles = [terms.contacts[f.sole_frame] for f in g1.feet]
+    lo = min(s.translation[0] for s in soles) - 0.1
+    hi = max(s.translation[0] for s in soles) + 0.15
+    assert lo < reading.zmp[0] < hi

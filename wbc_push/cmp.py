@@ -24,12 +24,16 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from wbc_push.estimation import EstimatedState
-from wbc_push.physics import GRAVITY
+from wbc_push.physics import GRAVITY, low_pass_alpha
 from wbc_push.taskfile import PushMonitorConfig
+
+if TYPE_CHECKING:
+    from wbc_push.wbc.qp import PlannedReading
 
 
 def cmp_position(com: np.ndarray, grf: np.ndarray) -> np.ndarray:
@@ -40,6 +44,15 @@ def cmp_position(com: np.ndarray, grf: np.ndarray) -> np.ndarray:
 def cog_moment(com: np.ndarray, zmp: np.ndarray, grf: np.ndarray) -> np.ndarray:
     """Eq. (6): T_COG per horizontal axis (x, y) from the COG, the ZMP and the ground reaction force."""
     return grf[2] * (zmp - com[:2]) + grf[:2] * com[2]
+
+
+def expected_separation(com: np.ndarray, mass: float, planned: PlannedReading) -> np.ndarray:
+    """The CMP − ZMP that push sensing would measure if the robot moved as planned with no push: eq. (5) with the
+    horizontal force m a_IMU from the plan's IMU acceleration (what the measured CMP uses), the plan's vertical
+    force and its ZMP. A swinging leg moves the COG against the pelvis and changes the angular momentum, so
+    while walking this is not zero: (5) reads the pelvis acceleration, and CMP − ZMP = L̇_xy / F_z besides."""
+    force = np.array([mass * planned.imu_acceleration[0], mass * planned.imu_acceleration[1], planned.force[2]])
+    return cmp_position(com, force) - planned.zmp
 
 
 def cmp_from_moment(zmp: np.ndarray, moment: np.ndarray, vertical_force: float) -> np.ndarray:
@@ -106,13 +119,20 @@ class PushMonitor:
         """The state reported while the monitor is not yet looking (estimator warm-up)."""
         return PushState(False, None, PushClass.NONE, 0.0, None)
 
-    def update(self, t: float, cmp: np.ndarray, zmp: np.ndarray, heading_deg: float = 0.0) -> PushState:
-        """`heading_deg`: the heading's yaw; the push direction is reported relative to it (0° = forward)."""
-        delta = cmp - zmp
+    def update(self, t: float, cmp: np.ndarray, zmp: np.ndarray, heading_deg: float = 0.0,
+               expected: np.ndarray | None = None) -> PushState:
+        """`heading_deg`: the heading's yaw; the push direction is reported relative to it (0° = forward).
+        `expected`: the part of CMP − ZMP the robot's own motion makes. A push is declared on CMP − ZMP less
+        it, and held until CMP − ZMP with and without it are both below the release threshold: the robot's
+        answer to a push (ankles, hips, a step) keeps CMP − ZMP apart after the push itself has ended."""
+        delta = cmp - zmp if expected is None else cmp - zmp - expected
         separation = float(math.hypot(delta[0], delta[1]))
         if not math.isfinite(separation):
             separation = 0.0
-        crossing = separation < self.release_threshold if self.pushed else separation >= self.threshold
+        held = separation if expected is None else max(separation, float(math.hypot(*(cmp - zmp))))
+        if not math.isfinite(held):
+            held = 0.0
+        crossing = held < self.release_threshold if self.pushed else separation >= self.threshold
         if crossing:
             if self._candidate_since is None:
                 self._candidate_since = t
@@ -144,6 +164,7 @@ class PushSensingOutput:
     cog_moment: np.ndarray          # T_COG per axis (x, y)
     push: PushState
     in_flight: bool                 # no ground reaction: no CMP, no moment
+    expected_separation: np.ndarray  # the motion's own CMP − ZMP the monitor discounts (zeros when it does not)
 
 
 class PushSensing:
@@ -152,19 +173,30 @@ class PushSensing:
     The horizontal force on the COG is m ẍ from its measured acceleration, so that it holds what a push adds
     to the ground reaction; the vertical one is the measured ground reaction. With a vertical force below
     `flight_force_fraction_of_weight` of the robot's weight there is no CMP and no moment (flight). While
-    walking the monitor uses its walking thresholds (the pelvis IMU sways apart from the COG)."""
+    walking the monitor uses its walking thresholds (the pelvis IMU sways apart from the COG).
 
-    def __init__(self, total_mass: float, config: PushMonitorConfig) -> None:
+    Eq. (8) is tested on CMP − ZMP less the motion's own (`expected_separation` of the last tick's plan,
+    low-passed like the IMU's acceleration, `acceleration_cutoff_hz`) when `[push_monitor] expected_motion`
+    says so: "walking" while a walking pattern plays, "always", or "none". The CMP and the moment (6) that
+    the regulator takes are the paper's, unchanged."""
+
+    def __init__(self, total_mass: float, config: PushMonitorConfig, acceleration_cutoff_hz: float,
+                 period: float) -> None:
         self.mass, self.config = total_mass, config
         self.min_vertical_force = config.flight_force_fraction * total_mass * GRAVITY
         self.monitor = PushMonitor(config.threshold, config.release_threshold, config.min_duration,
                                    config.side_within_deg)
+        self.period, self._alpha = period, low_pass_alpha(acceleration_cutoff_hz, period)
+        self.reset()
 
     def reset(self) -> None:
         self.monitor.reset()
+        self._expected: np.ndarray | None = None   # the low-passed expected separation ...
+        self._last_t: float | None = None           # ... at this sample's time
 
-    def update(self, est: EstimatedState, walking: bool) -> PushSensingOutput:
-        """`walking`: a walking pattern plays (the last tick's locomotion said so)."""
+    def update(self, est: EstimatedState, walking: bool, planned: PlannedReading | None = None) -> PushSensingOutput:
+        """`walking`: a walking pattern plays (the last tick's locomotion said so); `planned`: the last tick's
+        `WbcSolution.expected` (None: nothing planned; the expectation decays)."""
         com, zmp = est.com, est.zmp
         force = np.array([self.mass * est.com_acceleration[0], self.mass * est.com_acceleration[1], est.grf[2]])
         in_flight = not force[2] > self.min_vertical_force
@@ -177,6 +209,23 @@ class PushSensing:
             self.monitor.set_thresholds(c.walking_threshold, c.walking_release_threshold)
         else:
             self.monitor.set_thresholds(c.threshold, c.release_threshold)
+        expected = self._expected_separation(est, planned)
+        if c.expected_motion == "none" or (c.expected_motion == "walking" and not walking) or in_flight:
+            expected = np.zeros(2)
         heading_deg = math.degrees(math.atan2(est.heading[1, 0], est.heading[0, 0]))
-        push = self.monitor.update(est.t, cmp, zmp, heading_deg) if est.settled else self.monitor.idle()
-        return PushSensingOutput(cmp, moment, push, in_flight)
+        push = self.monitor.update(est.t, cmp, zmp, heading_deg, expected) if est.settled else self.monitor.idle()
+        return PushSensingOutput(cmp, moment, push, in_flight, expected)
+
+    def _expected_separation(self, est: EstimatedState, planned: PlannedReading | None) -> np.ndarray:
+        """The motion's own CMP − ZMP, low-passed (stepping the control periods since the last sample); tracked
+        on every tick so that it has settled when it is used."""
+        periods = 1 if self._last_t is None else max(1, round((est.t - self._last_t) / self.period))
+        self._last_t = est.t
+        raw = np.zeros(2) if planned is None or not planned.force[2] > self.min_vertical_force \
+            else expected_separation(est.com, self.mass, planned)
+        if self._expected is None:
+            self._expected = raw
+        else:
+            alpha = self._alpha if periods == 1 else 1.0 - (1.0 - self._alpha) ** periods
+            self._expected = self._expected + alpha * (raw - self._expected)
+        return self._expected.copy()

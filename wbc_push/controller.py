@@ -32,7 +32,7 @@ from wbc_push.robot import RobotSpec
 from wbc_push.taskfile import ControllerConfig
 from wbc_push.types import JointCommand, RobotState
 from wbc_push.validation import INTERRUPTION, STALE, RejectedSampleError, StreamClock, checked_state
-from wbc_push.wbc.qp import WbcSolution, WholeBodyQP
+from wbc_push.wbc.qp import PlannedReading, WbcSolution, WholeBodyQP
 
 log = logging.getLogger("wbc_push.controller")
 
@@ -94,7 +94,8 @@ class PushRecoveryController:
         self.qp = WholeBodyQP(robot, config.wbc)
         self.estimator = StateEstimator(robot, config.estimation, period, self.qp.contact_frames,
                                         self.qp.orientation_frames)
-        self.push_sensing = PushSensing(robot.total_mass, config.push_monitor)
+        self.push_sensing = PushSensing(robot.total_mass, config.push_monitor,
+                                        config.estimation.acceleration_cutoff_hz, period)
         self.regulator = RegulatorStage(config.regulator, config.wbc.angular_momentum_weight, period)
         self.regulator.enabled = regulator
         self.locomotion = Locomotion(robot, config.gait, config.stepping, period, stepping)
@@ -119,6 +120,7 @@ class PushRecoveryController:
             stage.reset()
         self.last_info: TickInfo | None = None
         self._last: WholeBodyReferences | None = None
+        self._planned: PlannedReading | None = None   # the last solved tick's expected sensor reading
         self._restart = False     # set by an exception inside a tick: the next good sample resets the stages
 
     def walk(self, n_steps: int) -> None:
@@ -177,7 +179,7 @@ class PushRecoveryController:
         times = {"model_terms": self.estimator.terms_time_s}
         times["estimator"], mark = time.perf_counter() - start - times["model_terms"], time.perf_counter()
         flags = self.locomotion.flags()    # the last tick's decisions, and a walk asked for since
-        sensing = self.push_sensing.update(est, flags.walking)
+        sensing = self.push_sensing.update(est, flags.walking, self._planned)
         times["push_sensing"], mark = time.perf_counter() - mark, time.perf_counter()
         regulation = self.regulator.update(est, sensing, flags)
         times["regulator"], mark = time.perf_counter() - mark, time.perf_counter()
@@ -197,7 +199,9 @@ class PushRecoveryController:
                                         self.control_period)
             self._last_tau = command.tau
             self._last_command, self._repeats = command, 0
+            self._planned = solution.expected
         else:
+            self._planned = None
             self.stats.qp_failures += 1
             command = self._safe(f"QP failed: {solution.status}")
         times["qp_finish"] = time.perf_counter() - mark - solution.build_time_s - solution.solve_time_s

@@ -130,6 +130,7 @@ class PushMonitorConfig:
     walking_release_threshold: float
     flight_force_fraction: float  # a vertical ground reaction below this share of the weight is flight: no CMP
     side_within_deg: float        # a push direction this close to ±90° of the heading is a side push
+    expected_motion: str          # "none", "walking", "always": when eq. (8) discounts the plan's own CMP − ZMP
 
 
 @dataclass(frozen=True)
@@ -421,6 +422,9 @@ def _estimation(root: Section) -> EstimationConfig:
     )
 
 
+EXPECTED_MOTION = ("none", "walking", "always")
+
+
 def _push_monitor(root: Section) -> PushMonitorConfig:
     pm = root.section("push_monitor")
     threshold = pm.number("threshold_m", low=1e-4, high=1.0)
@@ -429,7 +433,8 @@ def _push_monitor(root: Section) -> PushMonitorConfig:
                                      pm.number("min_duration_s", low=0.0, high=1.0), walking,
                                      pm.number("walking_release_threshold_m", low=1e-5, high=walking),
                                      pm.number("flight_force_fraction_of_weight", low=0.0, high=1.0),
-                                     pm.number("side_within_deg", low=0.0, high=90.0))
+                                     pm.number("side_within_deg", low=0.0, high=90.0),
+                                     pm.string("expected_motion", EXPECTED_MOTION))
     for key, on, off in (("release_threshold_m", threshold, push_monitor.release_threshold),
                          ("walking_release_threshold_m", walking, push_monitor.walking_release_threshold)):
         if not off < on:

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from wbc_push.capturability import polygon_halfplanes
+from wbc_push.estimation_kernels import zmp_from_foot_wrenches
 from wbc_push.references import WholeBodyReferences
 from wbc_push.robot import FootSpec, RobotSpec
 from wbc_push.taskfile import WbcConfig
@@ -85,6 +86,18 @@ class WbcSolution:
     build_time_s: float = 0.0
     solve_time_s: float = 0.0
     relaxed: bool = False        # solved only without the joint bounds (see `WholeBodyQP.solve`)
+    expected: PlannedReading | None = None   # what the sensors should read if the robot follows this solution
+
+
+@dataclass(frozen=True)
+class PlannedReading:
+    """What the stance feet and the pelvis IMU would measure if the robot moved as the solution plans, with no
+    external force: the planned ground force (world), its ZMP, and the IMU's classical linear acceleration
+    (world). Push sensing compares the measured CMP − ZMP with the one these give (`cmp.expected_separation`)."""
+
+    zmp: np.ndarray                # (x, y)
+    force: np.ndarray              # (3,) Σ of the stance wrenches' forces, world
+    imu_acceleration: np.ndarray   # (3,) world
 
 
 class WholeBodyQP:
@@ -117,6 +130,9 @@ class WholeBodyQP:
             for name, foot in self.feet.items()
         }
         self.tau_limit = config.torque_limit_scale * robot.tau_max
+        imu = robot.model.frames[robot.model.getFrameId(robot.imu_link)]
+        base = robot.model.frames[robot.model.getFrameId(robot.base_link)]
+        self.imu_offset = np.array((base.placement.inverse() * imu.placement).translation)  # in the base frame
         self.solver = make_solver(config.solver, config.solver_eps_abs, config.solver_max_iter)
         self._layouts: dict[tuple[str, ...], _Layout] = {}
 
@@ -273,5 +289,26 @@ class WholeBodyQP:
             return WbcSolution(False, violation, None, None, build_time_s=build_time,
                                solve_time_s=result.solve_time_s)
         wrenches = {s: x[self.nv + WRENCH * i: self.nv + WRENCH * (i + 1)].copy() for i, s in enumerate(stance)}
-        return WbcSolution(True, result.status, x[: self.nv].copy(), tau, wrenches, build_time, result.solve_time_s,
-                           relaxed)
+        acceleration = x[: self.nv].copy()
+        return WbcSolution(True, result.status, acceleration, tau, wrenches, build_time, result.solve_time_s,
+                           relaxed, self.planned_reading(terms, acceleration, wrenches))
+
+    def planned_reading(self, terms: ModelTerms, acceleration: np.ndarray, wrenches: dict[str, np.ndarray]
+                        ) -> PlannedReading | None:
+        """The sensors' reading this solution plans (`PlannedReading`); None without a stance foot.
+
+        The ZMP and force are eq. (4) over the planned sole wrenches. The IMU, at r in the base frame, has the
+        classical acceleration R (a + ω × v + α × r + ω × (ω × r)), with (v, ω) the base's velocity and (a, α)
+        its planned spatial acceleration, both in the base frame (the free flyer's first six entries)."""
+        if not wrenches:
+            return None
+        frames = [self.feet[s].sole_frame for s in wrenches]
+        positions = np.array([terms.contacts[f].translation for f in frames])
+        rotations = np.array([terms.contacts[f].rotation for f in frames])
+        zmp, force = zmp_from_foot_wrenches(positions, rotations, np.array(list(wrenches.values())))
+        v, omega = terms.v[:3], terms.v[3:6]
+        a, alpha = acceleration[:3], acceleration[3:6]
+        r = self.imu_offset
+        local = a + np.cross(omega, v) + np.cross(alpha, r) + np.cross(omega, np.cross(omega, r))
+        rotation = terms.orientations[self.robot.base_link].rotation
+        return PlannedReading(zmp, force, rotation @ local)
