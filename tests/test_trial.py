@@ -227,3 +227,20 @@ def test_push_bounds_are_along_the_push_relative_to_the_heading(g1, tasks):
 def test_a_trial_spec_that_cannot_run_is_refused_naming_its_field(g1, tasks, spec, field):
     with pytest.raises(ValueError, match=re.escape(field)):
         run_trial(spec, g1, tasks)
+
+
+@pytest.mark.slow
+def test_the_fast_walk_takes_its_20_steps_at_over_half_a_metre_a_second_tracking_the_cog_within_3_cm(g1):
+    """`walk --steps 20 --tasks fast`: every step taken, no false push, the COG within 3 cm RMS of the pattern."""
+    from wbc_push.taskfile import load_tasks
+    fast = load_tasks("fast")
+    g = fast.controller.gait
+    assert g.step_length / (g.single_support + g.double_support) >= 0.5
+    run = TrialRun(TrialSpec(tasks="fast", gait="walk", steps=20), g1, fast)
+    while not run.done:
+        run.tick()
+    result = run.result()
+    assert not result.fell
+    assert result.metrics["steps_taken"] == 21
+    assert result.metrics["com_tracking_rms_m"] < 0.03
+    assert run.controller.push_sensing.monitor.detections == 0
