@@ -213,6 +213,24 @@ def test_two_candidates_meet_the_same_pushes_and_the_same_drawn_robots(tmp_path,
     assert len({evaluator.push(i).trial_seed for i in range(batch.size)}) == batch.size
 
 
+def test_a_stratified_batch_meets_every_direction_and_phase_in_turn():
+    """Stratified: of each gait's trials, the k-th has direction k mod 8 and (walking) phase (k div 8) mod 4, so
+    a batch of 2 gaits x 32 holds every standing direction 4 times and every walking cell once; a drawn batch
+    of the same seeds does not (its pushes come from each seed's push stream)."""
+    batch = Batch(gaits=("stand", "walk"), size=64, first_seed=7, dv_values=(0.3,), stratified=True)
+    evaluator = BatchEvaluator("g1", "sim2real", batch, {})
+    pushes = [(batch.gait(i), evaluator.push(i)) for i in range(batch.size)]
+    stand = [p.direction_deg for g, p in pushes if g == "stand"]
+    walk = {(p.direction_deg, p.phase) for g, p in pushes if g == "walk"}
+    assert sorted(stand) == sorted(list(batch.directions) * 4)
+    assert walk == {(d, ph) for d in batch.directions for ph in batch.phases}
+    drawn_batch = Batch(gaits=("stand", "walk"), size=64, first_seed=7, dv_values=(0.3,))
+    drawn = BatchEvaluator("g1", "sim2real", drawn_batch, {})
+    cells = {(drawn.push(i).direction_deg, drawn.push(i).phase) for i in range(1, 64, 2)}
+    assert cells != walk
+    assert [evaluator.push(i).trial_seed for i in range(4)] == [7, 8, 9, 10]
+
+
 # --- crashes and kills ----------------------------------------------------------------------------------------
 
 def test_a_candidate_that_crashed_is_retried_once_then_recorded_failed(tmp_path):

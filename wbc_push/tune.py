@@ -110,12 +110,23 @@ class Batch:
     push_duration: float = 0.1
     steps: int = 6
     body: str = "pelvis"
+    stratified: bool = False     # trial i's direction (and walking phase) by i, not drawn: every one in turn
 
     def seeds(self, size: int | None = None) -> list[int]:
         return list(range(self.first_seed, self.first_seed + (self.size if size is None else size)))
 
     def gait(self, index: int) -> str:
         return self.gaits[index % len(self.gaits)]
+
+    def cell(self, index: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The directions and phases trial `index` draws from: all of them, or, `stratified`, one of each. Of
+        the trials of one gait (every len(gaits)-th), the k-th has direction k mod D and phase (k div D) mod P
+        (D directions, P phases): a batch of D·P·len(gaits) trials holds every cell once."""
+        if not self.stratified:
+            return self.directions, self.phases
+        k = index // len(self.gaits)
+        return ((self.directions[k % len(self.directions)],),
+                (self.phases[(k // len(self.directions)) % len(self.phases)],))
 
 
 @dataclass(frozen=True)
@@ -193,7 +204,8 @@ def _read_batch(sec: Section) -> Batch:
                  dv_fractions=fractions, dv_values=values,
                  push_duration=sec.number("push_duration_s", low=1e-3, high=10.0, default=default.push_duration),
                  steps=int(sec.number("steps", low=1, high=1000, default=default.steps)),
-                 body=sec.string("body") if sec.has("body") else default.body)
+                 body=sec.string("body") if sec.has("body") else default.body,
+                 stratified=sec.boolean("stratified") if sec.has("stratified") else default.stratified)
 
 
 PARAM_KEYS = ("low", "high", "log", "type", "scale")
@@ -365,12 +377,15 @@ class BatchEvaluator:
     nominal: Mapping[str, tuple[tuple[float, float, float], ...]]     # gait -> (phase, direction, dv_max)
     zmp: bool = False     # also the ZMP excursion (the true ZMP every tick costs ~20 % more: only for --multi)
 
-    def plan(self, gait: str, tasks: str):
+    def plan(self, gait: str, tasks: str, index: int | None = None):
+        """The trials plan of `gait`; with `index`, the directions and phases that trial draws from
+        (`Batch.cell`)."""
         from wbc_push.trials import TrialsPlan
 
         b = self.batch
-        return TrialsPlan(robot=self.robot, tasks=tasks, profile=self.profile, gait=gait, directions=b.directions,
-                          phases=b.phases if gait == "walk" else (0.0,), dv_fractions=b.dv_fractions,
+        directions, phases = (b.directions, b.phases) if index is None else b.cell(index)
+        return TrialsPlan(robot=self.robot, tasks=tasks, profile=self.profile, gait=gait, directions=directions,
+                          phases=phases if gait == "walk" else (0.0,), dv_fractions=b.dv_fractions,
                           dv_values=b.dv_values, nominal_dv_max=tuple(self.nominal.get(gait, ())), body=b.body,
                           push_duration=b.push_duration, steps=b.steps)
 
@@ -378,7 +393,7 @@ class BatchEvaluator:
         from wbc_push.trials import draw_push
 
         seed = self.batch.first_seed + index
-        return draw_push(self.plan(self.batch.gait(index), tasks), seed)
+        return draw_push(self.plan(self.batch.gait(index), tasks, index), seed)
 
     def __call__(self, job: tuple[int, str, int]) -> dict:
         number, tasks_path, index = job
@@ -400,7 +415,7 @@ class BatchEvaluator:
         from wbc_push.sim.trial import TrialRun
         from wbc_push.trials import TrialEvaluator
 
-        plan = self.plan(gait, tasks_path)
+        plan = self.plan(gait, tasks_path, index)
         push = self.push(index, tasks_path)
         run = TrialRun(TrialEvaluator(plan).spec(push), _robot(self.robot), _tasks(tasks_path), metrics=False)
         t, com, am, zmp = [], [], [], []
