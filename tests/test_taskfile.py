@@ -177,12 +177,12 @@ def test_extends_takes_a_path_relative_to_the_extending_file(tmp_path):
 
 def test_extends_of_an_unknown_name_lists_the_shipped_task_files(tmp_path):
     path = _write(tmp_path, "mine.toml", 'extends = "defualt"\n')
-    with pytest.raises(ConfigError, match=re.escape("['default', 'paper', 'table1']")) as err:
+    with pytest.raises(ConfigError, match=re.escape("['default', 'fast', 'paper', 'table1']")) as err:
         load_tasks(str(path))
     assert err.value.key == "extends" and err.value.path == str(path)
 
 
 def test_an_unknown_task_name_lists_the_shipped_ones():
-    assert shipped_names("tasks") == ["default", "paper", "table1"]
-    with pytest.raises(ConfigError, match=re.escape("one of ['default', 'paper', 'table1'] or a path")):
+    assert shipped_names("tasks") == ["default", "fast", "paper", "table1"]
+    with pytest.raises(ConfigError, match=re.escape("one of ['default', 'fast', 'paper', 'table1'] or a path")):
         load_tasks("fast")
