@@ -185,4 +185,4 @@ def test_extends_of_an_unknown_name_lists_the_shipped_task_files(tmp_path):
 def test_an_unknown_task_name_lists_the_shipped_ones():
     assert shipped_names("tasks") == ["default", "fast", "paper", "table1"]
     with pytest.raises(ConfigError, match=re.escape("one of ['default', 'fast', 'paper', 'table1'] or a path")):
-        load_tasks("fast")
+        load_tasks("quick")
