@@ -93,6 +93,19 @@ def test_zmp_of_two_feet_is_eq4():
     assert np.all(np.isnan(nan))
 
 
+def test_a_foot_reading_a_pull_is_left_out_of_the_zmp():
+    """At an impact the observer can read a foot pulling (f_z < 0) against one pushing, with a Σ f_z near zero:
+    the ZMP is the pushing foot's CoP, not Σ CoP_i f_i / Σ f_i metres away; the total force keeps both."""
+    positions = np.array([[0.0, 0.1, 0.0], [0.5, -0.1, 0.0]])
+    rotations = np.array([np.eye(3), np.eye(3)])
+    wrenches = np.array([[0, 0, -149.0, 3.0, -5.0, 0], [0, 0, 155.0, 0, -0.02 * 155.0, 0]])
+    zmp, grf = zmp_from_foot_wrenches(positions, rotations, wrenches)
+    assert zmp == pytest.approx([0.52, -0.1])
+    assert grf[2] == pytest.approx(6.0)
+    pulling_only, _ = zmp_from_foot_wrenches(positions, rotations, np.array([[0, 0, -50.0, 0, 0, 0], [0] * 6]))
+    assert np.all(np.isnan(pulling_only))
+
+
 def test_wrench_observer_recovers_a_known_wrench_on_the_static_model(g1):
     model = g1.model
     frames = tuple(f.sole_frame for f in g1.feet)

@@ -1,5 +1,7 @@
-"""The tick's arithmetic against the outputs of the code before its kernels (tests/data/tick_reference.json.gz, made
-by tests/data/make_tick_reference.py from a closed loop with sensor noise, a push and two walking steps).
+"""The tick's arithmetic against a recorded reference (tests/data/tick_reference.json.gz, made by
+tests/data/make_tick_reference.py from a closed loop with sensor noise, a push and two walking steps): a rewrite
+of the arithmetic (compiled kernels, fewer model calls) must give the same numbers. A change of the equations
+themselves records it again.
 
 The stored samples replayed into a new controller must give the estimator's outputs and the QP problems to
 1e-10 (they depend on the samples only), and the QP's answers to the solver's tolerance (they also depend on

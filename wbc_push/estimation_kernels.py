@@ -124,24 +124,29 @@ def zmp_from_foot_wrenches(sole_positions: np.ndarray, sole_rotations: np.ndarra
     Each foot i has its sole frame at p_i with rotation R_i and a ground wrench (f_i, m_i) in that frame,
     the moment taken about p_i. With F_i = R_i f_i and M_i = R_i m_i in the world, the CoP of foot i is
     p_i + (−M_iy, M_ix) / F_iz and the ZMP is Σ_i CoP_i F_iz / Σ_i F_iz (eq. (4): x_L + x_LCOP, etc.).
-    Returns (zmp_xy, total ground force in the world); the ZMP is NaN when Σ F_z < min_normal_force.
+    A foot whose F_iz is not positive is left out of the ZMP: the ground cannot pull, so such a reading is an
+    estimate's artefact (a wrench observer at an impact), and over a near-zero Σ F_z it would throw the ZMP
+    metres away. Returns (zmp_xy, total ground force in the world, every foot); the ZMP is NaN when the Σ F_z
+    of the feet it uses is below min_normal_force.
     """
-    fx = fy = fz = mx = my = zx = zy = 0.0
+    fx = fy = fz = mx = my = zx = zy = pushing = 0.0
     for i in range(sole_positions.shape[0]):
         R, w = sole_rotations[i], wrenches[i]
         foot_fz = R[2, 0] * w[0] + R[2, 1] * w[1] + R[2, 2] * w[2]
         fx += R[0, 0] * w[0] + R[0, 1] * w[1] + R[0, 2] * w[2]
         fy += R[1, 0] * w[0] + R[1, 1] * w[1] + R[1, 2] * w[2]
         fz += foot_fz
-        mx += R[0, 0] * w[3] + R[0, 1] * w[4] + R[0, 2] * w[5]
-        my += R[1, 0] * w[3] + R[1, 1] * w[4] + R[1, 2] * w[5]
-        zx += foot_fz * sole_positions[i, 0]
-        zy += foot_fz * sole_positions[i, 1]
+        if foot_fz > 0.0:
+            pushing += foot_fz
+            mx += R[0, 0] * w[3] + R[0, 1] * w[4] + R[0, 2] * w[5]
+            my += R[1, 0] * w[3] + R[1, 1] * w[4] + R[1, 2] * w[5]
+            zx += foot_fz * sole_positions[i, 0]
+            zy += foot_fz * sole_positions[i, 1]
     total = np.empty(3)
     total[0], total[1], total[2] = fx, fy, fz
     zmp = np.empty(2)
-    if fz < min_normal_force:
+    if pushing < min_normal_force:
         zmp[0] = zmp[1] = np.nan
     else:
-        zmp[0], zmp[1] = (zx - my) / fz, (zy + mx) / fz
+        zmp[0], zmp[1] = (zx - my) / pushing, (zy + mx) / pushing
     return zmp, total
