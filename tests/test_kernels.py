@@ -28,9 +28,20 @@ def _reference_module():
 
 
 @pytest.fixture(scope="module")
-def replayed():
+def reference():
     ref = _reference_module()
-    data = ref.load_reference()
+    return ref, ref.load_reference()
+
+
+@pytest.fixture(scope="module")
+def alone(reference):
+    ref, data = reference
+    return ref.replay_estimator(data, load_robot("g1"), ref.tasks_of_reference())
+
+
+@pytest.fixture(scope="module")
+def replayed(reference):
+    ref, data = reference
     stacked, problems = ref.replay(ref.states_of(data), load_robot("g1"), ref.tasks_of_reference(),
                                    float(data["period"]))
     return ref, data, stacked, problems
@@ -52,6 +63,29 @@ def test_contacts_match_the_reference(replayed):
     _, data, stacked, _ = replayed
     np.testing.assert_array_equal(stacked["est_stance"], data["est_stance"])
     np.testing.assert_array_equal(stacked["qp_stance"], data["qp_stance"])
+
+
+def test_the_estimator_alone_covers_drops_tilts_slides_and_single_support(reference):
+    ref, data = reference
+    ticks = data["alone_tick"]
+    assert len(ticks) == len(data["t"]) - len(ref.DROPPED) and np.diff(ticks).max() > 2   # samples dropped
+    assert (data["alone_stance"].sum(axis=1) == 1).sum() > 50 and data["est_in_lifting"].any()
+    moved = np.isin(ticks, list(ref.MOVED))
+    # each moved anchor was found off the legs' sole-to-sole vector and re-anchored within the tick
+    assert np.all(np.abs(data["alone_anchors"][moved, 0, 1] - data["alone_anchors"][np.flatnonzero(moved) - 1, 0, 1])
+                  < 0.5 * min(abs(d) for d in ref.MOVED.values()))
+
+
+@pytest.mark.parametrize("field", [f for f in _reference_module().ALONE_FIELDS if f not in ("stance", "settled")])
+def test_the_estimator_alone_matches_the_reference(reference, alone, field):
+    _, data = reference
+    np.testing.assert_allclose(alone[f"alone_{field}"], data[f"alone_{field}"], **EXACT)
+
+
+def test_the_estimator_alone_has_the_reference_contacts(reference, alone):
+    _, data = reference
+    for field in ("stance", "settled", "tick"):
+        np.testing.assert_array_equal(alone[f"alone_{field}"], data[f"alone_{field}"])
 
 
 def test_qp_problems_match_the_reference(replayed):

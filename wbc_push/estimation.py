@@ -357,8 +357,8 @@ class StateEstimator:
         self._acc_filtered: np.ndarray | None = None
         self._ticks = 0               # control periods since the first sample
         self._last_t: float | None = None
-        self._load_share = [1.0 / len(self.feet)] * len(self.feet)
-        self._friction_use = [0.0] * len(self.feet)   # |f_xy| / f_z per foot (sole frame), low-pass filtered
+        self.load_share = [1.0 / len(self.feet)] * len(self.feet)
+        self.friction_use = [0.0] * len(self.feet)   # |f_xy| / f_z per foot (sole frame), low-pass filtered
         self._last_slip: tuple[int, float] | None = None   # (foot index, time) of the last re-anchored slide
         self.heading: np.ndarray | None = None
 
@@ -430,7 +430,7 @@ class StateEstimator:
             # Feet in contact weigh by their load (last tick's): an unloaded foot is the one that slips; a
             # tilted foot rocks on an edge, its sole frame moves: it does not anchor while another is flat.
             flat = [p.rotation[2, 2] >= self._flat_cosine for p in placements]
-            share = [s * f for s, f in zip(self._load_share, flat, strict=True)] if any(flat) else self._load_share
+            share = [s * f for s, f in zip(self.load_share, flat, strict=True)] if any(flat) else self.load_share
             total = sum(share)
             share = [s / total for s in share] if total > 1e-9 else [1.0 / len(share)] * len(share)
             weights = np.array(share)
@@ -452,7 +452,7 @@ class StateEstimator:
                     if self._last_slip is not None and t - self._last_slip[1] <= self.config.slip_memory:
                         slid = self._last_slip[0]
                     else:
-                        slid = 0 if self._friction_use[0] > self._friction_use[1] else 1
+                        slid = 0 if self.friction_use[0] > self.friction_use[1] else 1
                     held = 1 - slid
                     self._last_slip = (slid, t)
                     self.anchors[slid, :2] = (self.anchors[held] + relative[slid] - relative[held])[:2]
@@ -481,10 +481,10 @@ class StateEstimator:
         loads = [max(fz, 0.0) for fz in normal_forces]
         # one tick's ratio is noisy (with sensor noise the two feet's swapped from tick to tick during a slide)
         alpha = self._friction_alpha if periods == 1 else 1.0 - (1.0 - self._friction_alpha) ** periods
-        self._friction_use = [use + alpha * (math.hypot(w[0], w[1]) / max(w[2], 1e-6) - use)
-                              for use, w in zip(self._friction_use, wrench_rows, strict=True)]
+        self.friction_use = [use + alpha * (math.hypot(w[0], w[1]) / max(w[2], 1e-6) - use)
+                              for use, w in zip(self.friction_use, wrench_rows, strict=True)]
         total = sum(loads)
-        self._load_share = [load / total for load in loads] if total > 1e-6 else [1.0 / len(loads)] * len(loads)
+        self.load_share = [load / total for load in loads] if total > 1e-6 else [1.0 / len(loads)] * len(loads)
         stance = self.contacts.update(dict(zip(self.feet, normal_forces, strict=True)))
         # A foot felt only on the foot being lifted: the stance foot does not vanish in a tick while the plan
         # has it carry the robot (an impact's observer noise reads it off for a tick: anchoring the base on
