@@ -21,6 +21,21 @@ from wbc_push.wbc.terms import compute_model_terms
 G = 9.81
 
 
+def _filterpy_twin(kf: CogKalmanFilter):
+    """filterpy's own `KalmanFilter` with `kf`'s matrices, state, covariance and gain: the reference it must match."""
+    from filterpy.kalman import KalmanFilter
+
+    twin = KalmanFilter(dim_x=6, dim_z=6, dim_u=2)
+    twin.F, twin.B, twin.H, twin.Q, twin.R = kf.F.copy(), kf.B.copy(), kf.H.copy(), kf.Q.copy(), kf.R.copy()
+    twin.x, twin.P, twin.K = kf.x.reshape(6, 1).copy(), kf.P.copy(), kf.K.copy()
+    return twin
+
+
+def _measurement(z) -> np.ndarray:
+    """(COG, ZMP, COG acceleration) per axis as the filter's z: (x_COG, x_ZMP, ẍ_COG, y_COG, y_ZMP, ÿ_COG)."""
+    return np.array([z[0][0], z[1][0], z[2][0], z[0][1], z[1][1], z[2][1]])
+
+
 def _simulate_lipm(period: float, z0: float, steps: int):
     """A LIPM, ẍ = ω² (x − p), balanced by a capture-point law for p around a moving target; fine steps."""
     omega2 = G / z0
@@ -67,11 +82,43 @@ def test_kalman_filter_converges_on_a_noisy_lipm():
 def test_kalman_model_matrices_are_the_papers():
     kf = CogKalmanFilter(0.005, 0.8, np.eye(3) * 1e-3, np.eye(3) * 1e-2)
     w2 = G / 0.8
-    F = kf.kf.F[:3, :3]
+    F = kf.F[:3, :3]
     assert F == pytest.approx(np.array([[1, 0.005, 0], [w2 * 0.005, 1, -w2 * 0.005], [0, 0, 1]]))
-    assert kf.kf.H[:3, :3] == pytest.approx(np.array([[1, 0, 0], [0, 0, 1], [w2, 0, -w2]]))
-    assert kf.kf.B[:3, 0] == pytest.approx([0, 0, 0.005])
-    assert np.all(kf.kf.F[:3, 3:] == 0)  # the two axes are independent
+    assert kf.H[:3, :3] == pytest.approx(np.array([[1, 0, 0], [0, 0, 1], [w2, 0, -w2]]))
+    assert kf.B[:3, 0] == pytest.approx([0, 0, 0.005])
+    assert np.all(kf.F[:3, 3:] == 0)  # the two axes are independent
+
+
+def test_kalman_transient_is_filterpys_predict_and_update():
+    """Until its gain converges the filter runs filterpy's predict and update (Joseph form): the same state,
+    covariance and gain every tick; it turns steady on the tick filterpy's gain changes by less than the
+    tolerance."""
+    from wbc_push.estimation import STEADY_GAIN_TOLERANCE
+
+    period, z0 = 0.002, 0.66
+    truth = _simulate_lipm(period, z0, 1500)
+    rng = np.random.default_rng(3)
+    kf = CogKalmanFilter(period, z0, np.diag([1e-9, 1e-6, 1e-4]), np.diag([0.004, 0.01, 0.2]) ** 2)
+    reference = None
+    for i, (x, _, p, xdd) in enumerate(truth):
+        z = (x + rng.normal(0, 0.004, 2), p + rng.normal(0, 0.01, 2), xdd + rng.normal(0, 0.2, 2))
+        u = np.array([0.01, -0.02]) * np.sin(0.01 * i)
+        if reference is None and kf.initialised:
+            reference = _filterpy_twin(kf)
+        estimate = kf.update(*z, u)
+        if reference is None:
+            continue
+        gain = reference.K.copy()
+        reference.predict(u=u.reshape(2, 1))
+        reference.update(_measurement(z))
+        np.testing.assert_allclose(estimate, reference.x.reshape(2, 3), rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(kf.P, reference.P, rtol=1e-10, atol=1e-16)
+        np.testing.assert_allclose(kf.K, reference.K, rtol=1e-10, atol=1e-14)
+        converged = np.max(np.abs(reference.K - gain)) < STEADY_GAIN_TOLERANCE * np.max(np.abs(reference.K))
+        assert kf.steady == converged, i
+        if converged:
+            break
+    assert kf.steady and i > 10
 
 
 def test_zmp_of_two_feet_is_eq4():
@@ -253,8 +300,6 @@ def test_kalman_switches_to_steady_state_without_changing_the_estimates():
 
 
 def test_kalman_steady_state_step_is_filterpys_steady_state_predict_and_update():
-    import copy
-
     period, z0 = 0.002, 0.66
     truth = _simulate_lipm(period, z0, 1500)
     rng = np.random.default_rng(7)
@@ -264,10 +309,10 @@ def test_kalman_steady_state_step_is_filterpys_steady_state_predict_and_update()
         z = (x + rng.normal(0, 0.004, 2), p + rng.normal(0, 0.01, 2), xdd + rng.normal(0, 0.2, 2))
         u = np.array([0.01, -0.02]) * np.sin(0.01 * i)
         if kf.steady and reference is None:
-            reference = copy.deepcopy(kf.kf)       # filterpy's own filter from the switch on
+            reference = _filterpy_twin(kf)       # filterpy's own filter from the switch on
         if reference is not None:
             reference.predict_steadystate(u=u.reshape(2, 1))
-            reference.update_steadystate(np.array([z[0][0], z[1][0], z[2][0], z[0][1], z[1][1], z[2][1]]))
+            reference.update_steadystate(_measurement(z))
         estimate = kf.update(*z, u)
         if reference is not None:
             np.testing.assert_allclose(estimate, reference.x.reshape(2, 3), rtol=0.0, atol=1e-12)
@@ -394,8 +439,6 @@ def test_a_foot_the_controller_lifts_does_not_anchor_the_base(g1, tasks):
 
 def test_kalman_over_skipped_samples_predicts_once_per_period():
     """A stream that skipped samples: n predictions, then the update (steady and not), as filterpy does it."""
-    import copy
-
     period, z0 = 0.002, 0.66
     kf = CogKalmanFilter(period, z0, np.diag([1e-9, 1e-6, 1e-4]), np.diag([0.004, 0.01, 0.2]) ** 2)
     rng = np.random.default_rng(11)
@@ -405,7 +448,7 @@ def test_kalman_over_skipped_samples_predicts_once_per_period():
     for steady_phase in (False, True):
         while kf.steady != steady_phase:
             kf.update(rng.normal(0, 0.004, 2), rng.normal(0, 0.01, 2), rng.normal(0, 0.2, 2), u)
-        reference = copy.deepcopy(kf.kf)
+        reference = _filterpy_twin(kf)
         z = rng.normal(0, 0.01, 6)
         estimate = kf.update(z[[0, 3]], z[[1, 4]], z[[2, 5]], u, periods=3)
         for _ in range(2):

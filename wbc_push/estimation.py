@@ -18,15 +18,24 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from filterpy.kalman import KalmanFilter
 from scipy.linalg import lapack
 
-from wbc_push.estimation_kernels import EIGEN, filter_wrenches, observe_wrenches, zmp_from_foot_wrenches
+from wbc_push.estimation_kernels import (
+    EIGEN,
+    base_state,
+    contact_hysteresis,
+    filter_wrenches,
+    ground_reaction_and_imu,
+    kalman_step,
+    leg_odometry,
+    observe_wrenches,
+    update_contacts,
+    zmp_from_foot_wrenches,  # noqa: F401  (part of this module's API: eq. (4))
+)
 from wbc_push.physics import GRAVITY, low_pass_alpha, time_constant_alpha
 from wbc_push.robot import RobotSpec
 from wbc_push.taskfile import EstimationConfig
@@ -38,22 +47,11 @@ STEADY_GAIN_TOLERANCE = 1e-9   # relative change of the Kalman gain below which 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
-def quat_multiply(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:
-    """Hamilton product a ⊗ b of (w, x, y, z) quaternions."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
-
-
 def quat_wxyz_to_matrix(quat: np.ndarray | tuple[float, ...]) -> np.ndarray:
     """Rotation matrix of a (w, x, y, z) quaternion (normalised first)."""
     w, x, y, z = (float(c) for c in quat)
     norm = (w * w + x * x + y * y + z * z) ** 0.5
-    return _unit_quat_wxyz_to_matrix(w / norm, x / norm, y / norm, z / norm)
-
-
-def _unit_quat_wxyz_to_matrix(w: float, x: float, y: float, z: float) -> np.ndarray:
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
@@ -168,7 +166,8 @@ def ground_wrench_from_ankle_ft(measured: np.ndarray, foot_mass: float, foot_com
 
 
 class CogKalmanFilter:
-    """COG and ZMP per horizontal axis from the LIPM, eqs. (1)-(3), on `filterpy.kalman.KalmanFilter`.
+    """COG and ZMP per horizontal axis from the LIPM, eqs. (1)-(3): a Kalman filter (`estimation_kernels.kalman_step`,
+    filterpy's predict and update, then its steady-state recursion once the gain has converged).
 
     Per axis the state is (x_COG, ẋ_COG, x_ZMP) and the discrete model (2) with ω² = g / z0 is
 
@@ -179,6 +178,7 @@ class CogKalmanFilter:
     model (3) observes (x_COG from kinematics, x_ZMP from the foot wrenches, ẍ_COG from the IMU) as
     H = [[1, 0, 0], [0, 0, 1], [ω², 0, −ω²]]. Both axes run in one 6-state filter, block-diagonal, so the
     axes stay independent; Q and R are the per-axis 3x3 covariances of the task file (paper Table I).
+    `F`, `B`, `H`, `Q`, `R` are those 6-state matrices; `x`, `P`, `K` the state, its covariance and the gain.
     """
 
     def __init__(self, period: float, cog_height: float, process_cov: np.ndarray, sensor_cov: np.ndarray,
@@ -189,66 +189,49 @@ class CogKalmanFilter:
         F_axis = np.array([[1.0, T, 0.0], [w2 * T, 1.0, -w2 * T], [0.0, 0.0, 1.0]])
         B_axis = np.array([[0.0], [0.0], [T]])
         H_axis = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [w2, 0.0, -w2]])
-        self.kf = KalmanFilter(dim_x=6, dim_z=6, dim_u=2)
-        self.kf.F = np.kron(np.eye(2), F_axis)
-        self.kf.B = np.kron(np.eye(2), B_axis)
-        self.kf.H = np.kron(np.eye(2), H_axis)
-        self.kf.Q = np.kron(np.eye(2), process_cov)
-        self.kf.R = np.kron(np.eye(2), sensor_cov)
-        self.initialised = False
-        self.steady = False
-        self._steady_step: np.ndarray | None = None   # [(I − KH)F, (I − KH)B, K]: 6 x (6 + 2 + 6)
+        self.F = np.kron(np.eye(2), F_axis)
+        self.B = np.kron(np.eye(2), B_axis)
+        self.H = np.kron(np.eye(2), H_axis)
+        self.Q = np.kron(np.eye(2), np.asarray(process_cov, dtype=float))
+        self.R = np.kron(np.eye(2), np.asarray(sensor_cov, dtype=float))
+        self.x = np.zeros(6)
+        self.P = np.eye(6)
+        self.K = np.zeros((6, 6))
+        self._steady_step = np.zeros((6, 6 + 2 + 6))   # [(I − KH)F, (I − KH)B, K]
+        self._flags = np.zeros(2, dtype=np.int64)       # initialised, steady
+        self._no_rate = np.zeros(2)
+
+    @property
+    def initialised(self) -> bool:
+        return bool(self._flags[0])
+
+    @property
+    def steady(self) -> bool:
+        """On the steady-state recursion; set False, the next update runs the full covariance update again."""
+        return bool(self._flags[1])
+
+    @steady.setter
+    def steady(self, value: bool) -> None:
+        self._flags[1] = value
 
     def reset(self) -> None:
-        self.initialised = False
-        self.steady = False
-        self._steady_step = None
-
-    def _converged(self) -> None:
-        """Switch to the steady-state recursion with the converged gain K: filterpy's `predict_steadystate`
-        then `update_steadystate` (x ← Fx + Bu, then x ← x + K(z − Hx)) folded into one affine step,
-        x ← (I − KH)F x + (I − KH)B u + K z."""
-        kf = self.kf
-        closed = np.eye(kf.dim_x) - kf.K @ kf.H
-        self._steady_step = np.hstack([closed @ kf.F, closed @ kf.B, kf.K])
-        self.steady = True
+        self._flags[:] = 0
 
     def update(self, com_xy: np.ndarray, zmp_xy: np.ndarray, com_acc_xy: np.ndarray,
-               zmp_rate_xy: np.ndarray, periods: int = 1) -> np.ndarray:
+               zmp_rate_xy: np.ndarray | None, periods: int = 1) -> np.ndarray:
         """`periods` predictions (the control periods since the last sample: more than one when the stream
         skipped samples), then one update; returns the state as a (2, 3) array: rows x, y; columns COG, COG
-        rate, ZMP."""
-        (cx, cy), (px, py), (ax, ay) = com_xy.tolist(), zmp_xy.tolist(), com_acc_xy.tolist()
-        if self.initialised:
-            u = zmp_rate_xy.reshape(2, 1)
-            for _ in range(periods - 1):
-                if self.steady:
-                    self.kf.x = self.kf.F @ self.kf.x + self.kf.B @ u
-                else:
-                    self.kf.predict(u=u)
-        if self.steady:
-            x = self._steady_step @ np.array([*self.kf.x[:, 0].tolist(), *zmp_rate_xy.tolist(),
-                                              cx, px, ax, cy, py, ay])
-            self.kf.x = x.reshape(6, 1)
-            return x.reshape(2, 3).copy()
-        z = np.array([cx, px, ax, cy, py, ay])
-        if not self.initialised:
-            self.kf.x = np.array([[com_xy[0]], [0.0], [zmp_xy[0]], [com_xy[1]], [0.0], [zmp_xy[1]]])
-            self.kf.P = self.kf.R[[0, 0, 1, 3, 3, 4], [0, 0, 1, 3, 3, 4]] * np.eye(6)
-            self.initialised = True
-        else:
-            gain = self.kf.K.copy()
-            self.kf.predict(u=zmp_rate_xy.reshape(2, 1))
-            self.kf.update(z)
-            # The model is linear and time-invariant: once the gain has converged, the steady-state
-            # recursion gives the same estimates without recomputing covariances every tick.
-            if np.max(np.abs(self.kf.K - gain)) < STEADY_GAIN_TOLERANCE * np.max(np.abs(self.kf.K)):
-                self._converged()
-        return self.kf.x.reshape(2, 3).copy()
+        rate, ZMP. `zmp_rate_xy` None: zero."""
+        out = np.empty((2, 3))
+        kalman_step(self.x, self.P, self.K, self.F, self.B, self.H, self.Q, self.R, self._steady_step, self._flags,
+                    self._no_rate if zmp_rate_xy is None else zmp_rate_xy, com_xy, zmp_xy, com_acc_xy, periods,
+                    STEADY_GAIN_TOLERANCE, out)
+        return out
 
 
 class ContactDetector:
-    """Foot contact from the normal force, with hysteresis: on above `on_force`, off below `off_force`."""
+    """Foot contact from the normal force, with hysteresis: on above `on_force`, off below `off_force`
+    (`estimation_kernels.contact_hysteresis`). `in_contact`: per foot of `feet`."""
 
     def __init__(self, feet: tuple[str, ...], on_force: float, off_force: float) -> None:
         if not off_force < on_force:
@@ -257,15 +240,13 @@ class ContactDetector:
         self.reset()
 
     def reset(self) -> None:
-        self.in_contact = dict.fromkeys(self.feet, True)  # standing on both feet at start
+        self.in_contact = np.ones(len(self.feet), dtype=bool)  # standing on both feet at start
 
     def update(self, normal_forces: dict[str, float]) -> tuple[str, ...]:
-        for foot, fz in normal_forces.items():
-            if self.in_contact[foot] and fz < self.off_force:
-                self.in_contact[foot] = False
-            elif not self.in_contact[foot] and fz > self.on_force:
-                self.in_contact[foot] = True
-        return tuple(f for f in self.feet if self.in_contact[f])
+        """The feet in contact after these normal forces (a foot not given keeps its state)."""
+        forces = np.array([normal_forces.get(f, math.nan) for f in self.feet])   # NaN passes neither threshold
+        contact_hysteresis(forces, self.in_contact, self.on_force, self.off_force)
+        return tuple(f for f, on in zip(self.feet, self.in_contact, strict=True) if on)
 
 
 @dataclass(frozen=True)
@@ -308,7 +289,11 @@ class EstimatedState:
 
 
 class StateEstimator:
-    """The whole estimation chain of one tick (see the module docstring). Reads sensors only."""
+    """The whole estimation chain of one tick (see the module docstring). Reads sensors only.
+
+    Its state between ticks: `anchors` (world sole positions, one row per foot), `load_share` and `friction_use`
+    per foot (last tick's), the stance, the last re-anchored slide, the filters'. The arithmetic runs in
+    `estimation_kernels`; here the pinocchio calls and the order of the steps."""
 
     def __init__(self, robot: RobotSpec, config: EstimationConfig, period: float,
                  contact_frames: tuple[str, ...], orientation_frames: tuple[str, ...]) -> None:
@@ -322,8 +307,11 @@ class StateEstimator:
                              f"the base '{robot.base_link}'")
         self.imu_in_base = (base.placement.inverse() * imu.placement).rotation
         qib = pin.Quaternion(self.imu_in_base)
-        self._base_in_imu = (qib.w, -qib.x, -qib.y, -qib.z)  # (w, x, y, z) of the inverse rotation
+        self._base_in_imu = np.array([qib.w, -qib.x, -qib.y, -qib.z])  # (w, x, y, z) of the inverse rotation
         self.feet = tuple(f.name for f in robot.feet)
+        n = len(self.feet)
+        # the stance as `update_contacts`' bit mask -> the feet's names
+        self._stance_names = [tuple(f for i, f in enumerate(self.feet) if mask >> i & 1) for mask in range(1 << n)]
         self._sole_ids = [self.model.getFrameId(f.sole_frame) for f in robot.feet]
         self._flat_cosine = float(np.cos(config.anchor_max_tilt))
         self._sole_frames = tuple(f.sole_frame for f in robot.feet)
@@ -345,122 +333,90 @@ class StateEstimator:
             inertia = self.model.inertias[frame.parentJoint]
             sole_in_joint = frame.placement * pin.SE3(np.eye(3), foot.sole_offset)
             self._foot_inertia.append((inertia.mass, sole_in_joint.actInv(inertia.lever)))
+        # one tick's working arrays: the base rotation; per foot the sole relative to the base (world axes), its
+        # z axis' z, its velocity with the base fixed, its world placement, whether the controller lifts it
+        self._R = np.empty((3, 3))
+        self._relative, self._tilt, self._velocity = np.empty((n, 3)), np.empty(n), np.empty((n, 3))
+        self._positions, self._rotations = np.empty((n, 3)), np.empty((n, 3, 3))
+        self._lifting = np.zeros(n, dtype=bool)
         self.reset()
 
     def reset(self) -> None:
+        n = len(self.feet)
         self.terms_time_s = 0.0
-        self.anchors: np.ndarray | None = None  # world sole positions, one row per foot
+        self.anchors = np.full((n, 3), np.nan)   # world sole positions, one row per foot (NaN: none yet)
+        self._in_stance = np.ones(n, dtype=bool)
         self.stance = self.feet
         self.contacts.reset()
         self.observer.reset()
         self.kalman.reset()
-        self._acc_filtered: np.ndarray | None = None
+        self._acc_filtered = np.full(2, np.nan)   # NaN: none yet
         self._ticks = 0               # control periods since the first sample
         self._last_t: float | None = None
-        self.load_share = [1.0 / len(self.feet)] * len(self.feet)
-        self.friction_use = [0.0] * len(self.feet)   # |f_xy| / f_z per foot (sole frame), low-pass filtered
-        self._last_slip: tuple[int, float] | None = None   # (foot index, time) of the last re-anchored slide
+        self.load_share = np.full(n, 1.0 / n)
+        self.friction_use = np.zeros(n)   # |f_xy| / f_z per foot (sole frame), low-pass filtered
+        self._last_slip = np.array([-1.0, np.nan])   # (foot index, time) of the last re-anchored slide; −1: none
         self.heading: np.ndarray | None = None
-
-    def _base_rotation(self, imu_quat: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float, float]]:
-        w, x, y, z = quat_multiply(imu_quat.tolist(), self._base_in_imu)
-        norm = (w * w + x * x + y * y + z * z) ** 0.5
-        if not norm > 0.5:
-            raise ValueError(f"IMU quaternion {imu_quat} is not a rotation")
-        w, x, y, z = w / norm, x / norm, y / norm, z / norm
-        return _unit_quat_wxyz_to_matrix(w, x, y, z), (x, y, z, w)
 
     def update(self, state: RobotState, zmp_rate_reference: np.ndarray | None = None,
                lifting: tuple[str, ...] = ()) -> EstimatedState:
         """One tick. `zmp_rate_reference`: the planned ZMP velocity (the filter's virtual input), default 0.
         `lifting`: feet the controller is lifting (its planned swing feet): they do not anchor the leg
         kinematics while their wrenches still feel them on the floor (a foot peeling off moves with its leg)."""
-        R, quat_xyzw = self._base_rotation(state.imu_quat)
+        model, R = self.model, self._R
+        q, v = np.empty(model.nq), np.empty(model.nv)
+        norm = base_state(state.imu_quat, self._base_in_imu, self.imu_in_base, state.imu_gyro, state.q, state.dq,
+                          q, v, R)
+        if not norm > 0.5:
+            raise ValueError(f"IMU quaternion {state.imu_quat} is not a rotation")
         # control periods since the last sample: a stream with jitter or drops skips some (each filter and
         # finite difference below steps that long)
         periods = 1 if self._last_t is None else max(1, round((state.t - self._last_t) / self.period))
         self._last_t = state.t
-        model = self.model
-        q = np.empty(model.nq)
-        q[:3] = 0.0
-        q[3:7] = quat_xyzw  # Pinocchio stores (x, y, z, w)
-        q[7:] = state.q
-        v = np.empty(model.nv)
-        v[:3] = 0.0
-        v[3:6] = self.imu_in_base @ state.imu_gyro
-        v[6:] = state.dq
-        self._leg_odometry(state.t, q, v, R)
+        self._leg_odometry(state.t, q, v)
         mark = time.perf_counter()
         terms = self.terms_computer.compute(q, v)
         self.terms_time_s = time.perf_counter() - mark   # the model terms, shared with the QP (benchmarks)
         if self.heading is None:
             self.heading = yaw_rotation(terms.orientations[self.robot.base_link].rotation)
-        rotations = np.array([terms.contacts[f].rotation for f in self._sole_frames])
-        positions = np.array([terms.contacts[f].translation for f in self._sole_frames])
+        positions, rotations = self._positions, self._rotations
+        for i, frame in enumerate(self._sole_frames):
+            sole = terms.contacts[frame]
+            positions[i], rotations[i] = sole.translation, sole.rotation
         wrenches = self._foot_wrenches(terms, state, rotations, periods)
-        self._update_contacts(wrenches, positions, rotations, lifting, periods)
-        zmp, grf = zmp_from_foot_wrenches(positions, rotations, wrenches)
-        if not math.isfinite(zmp[0] + zmp[1]):
-            zmp = terms.com[:2].copy()  # in flight the ZMP is undefined; the LIPM's is under the COG
-        zmp_rate = np.zeros(2) if zmp_rate_reference is None else zmp_rate_reference
-        com_acc = (R @ (self.imu_in_base @ state.imu_acc))[:2]  # horizontal: gravity drops out
-        cog = self.kalman.update(terms.com[:2], zmp, com_acc, zmp_rate, periods)
-        if self._acc_filtered is None:
-            self._acc_filtered = com_acc
-        else:
-            alpha = self._acc_alpha if periods == 1 else 1.0 - (1.0 - self._acc_alpha) ** periods
-            self._acc_filtered = self._acc_filtered + alpha * (com_acc - self._acc_filtered)
+        lifted = self._lifting
+        for i, foot in enumerate(self.feet):
+            lifted[i] = foot in lifting
+        contacts = self.contacts
+        mask = update_contacts(wrenches, positions, rotations, lifted, _per_periods(self._friction_alpha, periods),
+                               contacts.on_force, contacts.off_force, self.config.reanchor_distance,
+                               self.friction_use, self.load_share, contacts.in_contact, self._in_stance, self.anchors)
+        self.stance = self._stance_names[mask]
+        zmp, grf, com_acc = np.empty(2), np.empty(3), np.empty(2)
+        ground_reaction_and_imu(wrenches, positions, rotations, terms.com, R, self.imu_in_base, state.imu_acc,
+                                _per_periods(self._acc_alpha, periods), zmp, grf, com_acc, self._acc_filtered)
+        cog = self.kalman.update(terms.com, zmp, com_acc, zmp_rate_reference, periods)
         self._ticks += periods
-        soles = {f: self.anchors[i].copy() for i, f in enumerate(self.feet) if f in self.stance}
+        soles = {f: self.anchors[i].copy() for i, f in enumerate(self.feet) if self._in_stance[i]}
         return EstimatedState(state.t, q, v, self.stance, soles, terms, wrenches, grf, zmp, cog,
                               self._acc_filtered.copy(), self._ticks * self.period >= self.config.warmup_s,
                               self.heading)
 
-    def _leg_odometry(self, t: float, q: np.ndarray, v: np.ndarray, R: np.ndarray) -> None:
-        """The base position and linear velocity (q[:3], v[:3], written in place) from the leg kinematics,
-        anchored at the feet in contact; slides are found and re-anchored here."""
+    def _leg_odometry(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
+        """The base position and linear velocity (q[:3], v[:3], written in place) from the leg kinematics at the
+        base's orientation (`estimation_kernels.leg_odometry`: anchored at the feet in contact, slides re-anchored);
+        the soles relative to the base from one kinematics pass with the base at the origin, at rest."""
         model, data = self.model, self.data
         pin.forwardKinematics(model, data, q, v)
-        placements = [pin.updateFramePlacement(model, data, fid) for fid in self._sole_ids]
-        relative = np.array([p.translation for p in placements])
-        velocity = np.array([pin.getFrameVelocity(model, data, fid, LWA).linear for fid in self._sole_ids])
-        if self.anchors is None:
-            self.anchors = relative - [0.0, 0.0, relative[:, 2].mean()]
-        if len(self.stance) == len(self.feet):
-            # Feet in contact weigh by their load (last tick's): an unloaded foot is the one that slips; a
-            # tilted foot rocks on an edge, its sole frame moves: it does not anchor while another is flat.
-            flat = [p.rotation[2, 2] >= self._flat_cosine for p in placements]
-            share = [s * f for s, f in zip(self.load_share, flat, strict=True)] if any(flat) else self.load_share
-            total = sum(share)
-            share = [s / total for s in share] if total > 1e-9 else [1.0 / len(share)] * len(share)
-            weights = np.array(share)
-            q[:3] = weights @ (self.anchors - relative)
-            v[:3] = R.T @ -(weights @ velocity)
-            # and a foot carrying little follows where the loaded one says it is (it may have slid)
-            light = [s < self.config.slip_load_share for s in share]
-            if any(light):
-                self.anchors[light, :2] = (q[:3] + relative[light])[:, :2]
-            elif len(self.feet) == 2:
-                # Both loaded: the legs measure how far apart the soles are. When the anchors disagree with
-                # that by more than the slip tolerance, a foot has slid: the one nearer its friction limit
-                # (horizontal over normal force, last tick's wrenches), or the one that slid last if that was
-                # less than `slip_memory` ago (a slide goes on), re-anchored where the other's anchor and the
-                # legs put it.
-                measured = (relative[0] - relative[1])[:2]
-                anchored = (self.anchors[0] - self.anchors[1])[:2]
-                if math.hypot(*(measured - anchored)) > self.config.slip_tolerance:
-                    if self._last_slip is not None and t - self._last_slip[1] <= self.config.slip_memory:
-                        slid = self._last_slip[0]
-                    else:
-                        slid = 0 if self.friction_use[0] > self.friction_use[1] else 1
-                    held = 1 - slid
-                    self._last_slip = (slid, t)
-                    self.anchors[slid, :2] = (self.anchors[held] + relative[slid] - relative[held])[:2]
-                    q[:3] = weights @ (self.anchors - relative)
-        else:
-            rows = [i for i, f in enumerate(self.feet) if f in self.stance]
-            q[:3] = (self.anchors[rows] - relative[rows]).sum(axis=0) * (1.0 / len(rows))
-            v[:3] = R.T @ (velocity[rows].sum(axis=0) * (-1.0 / len(rows)))
+        relative, tilt, velocity = self._relative, self._tilt, self._velocity
+        for i, fid in enumerate(self._sole_ids):
+            placement = pin.updateFramePlacement(model, data, fid)
+            relative[i], tilt[i] = placement.translation, placement.rotation[2, 2]
+            velocity[i] = pin.getFrameVelocity(model, data, fid, LWA).linear
+        config = self.config
+        leg_odometry(t, relative, tilt, velocity, self._R, self.anchors, self.load_share, self.friction_use,
+                     self._in_stance, self._last_slip, self._flat_cosine, config.slip_load_share,
+                     config.slip_tolerance, config.slip_memory, q, v)
 
     def _foot_wrenches(self, terms: ModelTerms, state: RobotState, rotations: np.ndarray,
                        periods: int = 1) -> np.ndarray:
@@ -472,31 +428,7 @@ class StateEstimator:
         return self.observer.update(terms, state.tau, [terms.contacts[f].jacobian for f in self._sole_frames],
                                     periods)
 
-    def _update_contacts(self, wrenches: np.ndarray, positions: np.ndarray, rotations: np.ndarray,
-                         lifting: tuple[str, ...], periods: int = 1) -> None:
-        """Loads, friction use and contacts from the wrenches; a foot that lands is anchored where it is."""
-        wrench_rows = wrenches.tolist()
-        normal_forces = [r[0] * w[0] + r[1] * w[1] + r[2] * w[2]   # world f_z per foot
-                         for r, w in zip(rotations[:, 2, :].tolist(), wrench_rows, strict=True)]
-        loads = [max(fz, 0.0) for fz in normal_forces]
-        # one tick's ratio is noisy (with sensor noise the two feet's swapped from tick to tick during a slide)
-        alpha = self._friction_alpha if periods == 1 else 1.0 - (1.0 - self._friction_alpha) ** periods
-        self.friction_use = [use + alpha * (math.hypot(w[0], w[1]) / max(w[2], 1e-6) - use)
-                              for use, w in zip(self.friction_use, wrench_rows, strict=True)]
-        total = sum(loads)
-        self.load_share = [load / total for load in loads] if total > 1e-6 else [1.0 / len(loads)] * len(loads)
-        stance = self.contacts.update(dict(zip(self.feet, normal_forces, strict=True)))
-        # A foot felt only on the foot being lifted: the stance foot does not vanish in a tick while the plan
-        # has it carry the robot (an impact's observer noise reads it off for a tick: anchoring the base on
-        # the swinging foot then moved the estimate 12 cm); it stays the anchor.
-        planted = tuple(f for f in self.stance if f not in lifting)
-        stance = tuple(f for f in stance if f not in lifting) or planted or stance
-        if stance:
-            for i, f in enumerate(self.feet):
-                if f in stance and f not in self.stance:
-                    # A foot that lands is anchored where it is now, unless it comes down where it left
-                    # (a foot that only unloaded): then its old anchor is the better estimate.
-                    landed = positions[i] - [0.0, 0.0, positions[i][2]]
-                    if np.linalg.norm(landed[:2] - self.anchors[i][:2]) > self.config.reanchor_distance:
-                        self.anchors[i] = landed
-            self.stance = stance
+
+def _per_periods(alpha: float, periods: int) -> float:
+    """A first-order low pass's α over `periods` control periods at once: 1 − (1 − α)ⁿ."""
+    return alpha if periods == 1 else 1.0 - (1.0 - alpha) ** periods
