@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,12 +29,12 @@ from wbc_push.estimation_kernels import (
     EIGEN,
     base_state,
     contact_hysteresis,
+    contacts_and_cog,
     filter_wrenches,
-    ground_reaction_and_imu,
     kalman_step,
     leg_odometry,
     observe_wrenches,
-    update_contacts,
+    state_rows,
     zmp_from_foot_wrenches,  # noqa: F401  (part of this module's API: eq. (4))
 )
 from wbc_push.physics import GRAVITY, low_pass_alpha, time_constant_alpha
@@ -98,19 +99,18 @@ class JointTorqueWrenchObserver:
         self.rejected = 0
         self.alpha = low_pass_alpha(cutoff_hz, period)
         self._v_prev: np.ndarray | None = None
-        self._buffers: tuple[np.ndarray, ...] | None = None   # J, JJᵀ, J g, raw, filtered (NaN: none yet)
+        self._buffers: tuple[np.ndarray, ...] | None = None   # JJᵀ, J g, raw, filtered (NaN: none yet)
 
     def reset(self) -> None:
         self._v_prev = None
         if self._buffers is not None:
-            self._buffers[4][:] = np.nan
+            self._buffers[3][:] = np.nan
 
-    def _buffers_for(self, n_feet: int, nv: int) -> tuple[np.ndarray, ...]:
+    def _buffers_for(self, n_feet: int) -> tuple[np.ndarray, ...]:
         buffers = self._buffers
-        if buffers is None or buffers[0].shape != (6 * n_feet, nv):
+        if buffers is None or buffers[3].shape[0] != n_feet:
             k = 6 * n_feet
-            buffers = self._buffers = (np.empty((k, nv)), np.empty((k, k)), np.empty(k), np.empty(k),
-                                       np.full((n_feet, 6), np.nan))
+            buffers = self._buffers = (np.empty((k, k)), np.empty(k), np.empty(k), np.full((n_feet, 6), np.nan))
         return buffers
 
     def _eigen_solve(self, JJt: np.ndarray, rhs: np.ndarray) -> np.ndarray:
@@ -129,7 +129,7 @@ class JointTorqueWrenchObserver:
         gain = np.divide(1.0, denominator, out=np.zeros_like(denominator), where=denominator > 1e-12)
         return vectors @ ((vectors.T @ rhs) * gain)
 
-    def update(self, terms: ModelTerms, tau_measured: np.ndarray, jacobians: list[np.ndarray],
+    def update(self, terms: ModelTerms, tau_measured: np.ndarray, jacobians: Sequence[np.ndarray],
                periods: int = 1) -> np.ndarray:
         """The filtered foot wrenches, one row per foot. `periods`: control periods since the last sample (a
         stream that skipped samples): v̇ = (v − v_prev) / (n T), and the low-pass steps n periods,
@@ -137,11 +137,9 @@ class JointTorqueWrenchObserver:
         v = terms.v
         period = self.period if periods == 1 else periods * self.period
         alpha = self.alpha if periods == 1 else 1.0 - (1.0 - self.alpha) ** periods
-        J, JJt, rhs, raw, filtered = self._buffers_for(len(jacobians), v.size)
-        for i, jac in enumerate(jacobians):
-            J[6 * i: 6 * (i + 1)] = jac
+        JJt, rhs, raw, filtered = self._buffers_for(len(jacobians))
         first = self._v_prev is None
-        status, rejected = observe_wrenches(J, terms.mass_matrix, terms.nonlinear, tau_measured, v,
+        status, rejected = observe_wrenches(tuple(jacobians), terms.mass_matrix, terms.nonlinear, tau_measured, v,
                                             v if first else self._v_prev, not first, period, self.damping,
                                             self.singular_value_sq, JJt, rhs, raw, filtered, alpha,
                                             self.max_normal_force)
@@ -200,6 +198,8 @@ class CogKalmanFilter:
         self._steady_step = np.zeros((6, 6 + 2 + 6))   # [(I − KH)F, (I − KH)B, K]
         self._flags = np.zeros(2, dtype=np.int64)       # initialised, steady
         self._no_rate = np.zeros(2)
+        # what `estimation_kernels.kalman_step` works on (the same arrays, changed in place)
+        self.arrays = (self.x, self.P, self.K, self.F, self.B, self.H, self.Q, self.R, self._steady_step, self._flags)
 
     @property
     def initialised(self) -> bool:
@@ -223,10 +223,13 @@ class CogKalmanFilter:
         skipped samples), then one update; returns the state as a (2, 3) array: rows x, y; columns COG, COG
         rate, ZMP. `zmp_rate_xy` None: zero."""
         out = np.empty((2, 3))
-        kalman_step(self.x, self.P, self.K, self.F, self.B, self.H, self.Q, self.R, self._steady_step, self._flags,
-                    self._no_rate if zmp_rate_xy is None else zmp_rate_xy, com_xy, zmp_xy, com_acc_xy, periods,
-                    STEADY_GAIN_TOLERANCE, out)
+        kalman_step(self.arrays, self.rate(zmp_rate_xy), com_xy, zmp_xy, com_acc_xy, periods, STEADY_GAIN_TOLERANCE,
+                    out)
         return out
+
+    def rate(self, zmp_rate_xy: np.ndarray | None) -> np.ndarray:
+        """The filter's input u: the ZMP rate, zero when None."""
+        return self._no_rate if zmp_rate_xy is None else zmp_rate_xy
 
 
 class ContactDetector:
@@ -279,9 +282,7 @@ class EstimatedState:
 
     def __post_init__(self) -> None:
         # computed once per tick and read by many, so read-only
-        (x, xd, xz), (y, yd, yz) = self.cog.tolist()
-        terms = self.terms
-        rows = np.array([[x, y, float(terms.com[2])], [xd, yd, float(terms.com_velocity[2])], [xz, yz, 0.0]])
+        rows = state_rows(self.cog, self.terms.com, self.terms.com_velocity)
         rows.flags.writeable = False   # (its rows, views, inherit that)
         object.__setattr__(self, "com", rows[0])
         object.__setattr__(self, "com_velocity", rows[1])
@@ -333,11 +334,8 @@ class StateEstimator:
             inertia = self.model.inertias[frame.parentJoint]
             sole_in_joint = frame.placement * pin.SE3(np.eye(3), foot.sole_offset)
             self._foot_inertia.append((inertia.mass, sole_in_joint.actInv(inertia.lever)))
-        # one tick's working arrays: the base rotation; per foot the sole relative to the base (world axes), its
-        # z axis' z, its velocity with the base fixed, its world placement, whether the controller lifts it
+        # one tick's working arrays: the base rotation; per foot whether the controller lifts it
         self._R = np.empty((3, 3))
-        self._relative, self._tilt, self._velocity = np.empty((n, 3)), np.empty(n), np.empty((n, 3))
-        self._positions, self._rotations = np.empty((n, 3)), np.empty((n, 3, 3))
         self._lifting = np.zeros(n, dtype=bool)
         self.reset()
 
@@ -379,25 +377,25 @@ class StateEstimator:
         self.terms_time_s = time.perf_counter() - mark   # the model terms, shared with the QP (benchmarks)
         if self.heading is None:
             self.heading = yaw_rotation(terms.orientations[self.robot.base_link].rotation)
-        positions, rotations = self._positions, self._rotations
-        for i, frame in enumerate(self._sole_frames):
-            sole = terms.contacts[frame]
-            positions[i], rotations[i] = sole.translation, sole.rotation
+        sole_terms = [terms.contacts[frame] for frame in self._sole_frames]
+        positions = tuple([sole.translation for sole in sole_terms])
+        rotations = tuple([sole.rotation for sole in sole_terms])
         wrenches = self._foot_wrenches(terms, state, rotations, periods)
         lifted = self._lifting
         for i, foot in enumerate(self.feet):
             lifted[i] = foot in lifting
         contacts = self.contacts
-        mask = update_contacts(wrenches, positions, rotations, lifted, _per_periods(self._friction_alpha, periods),
-                               contacts.on_force, contacts.off_force, self.config.reanchor_distance,
-                               self.friction_use, self.load_share, contacts.in_contact, self._in_stance, self.anchors)
+        zmp, grf, cog = np.empty(2), np.empty(3), np.empty((2, 3))
+        mask = contacts_and_cog(wrenches, positions, rotations, lifted, _per_periods(self._friction_alpha, periods),
+                                contacts.on_force, contacts.off_force, self.config.reanchor_distance,
+                                self.friction_use, self.load_share, contacts.in_contact, self._in_stance, self.anchors,
+                                terms.com, R, self.imu_in_base, state.imu_acc, _per_periods(self._acc_alpha, periods),
+                                self._acc_filtered, self.kalman.arrays, self.kalman.rate(zmp_rate_reference), periods,
+                                STEADY_GAIN_TOLERANCE, zmp, grf, cog)
         self.stance = self._stance_names[mask]
-        zmp, grf, com_acc = np.empty(2), np.empty(3), np.empty(2)
-        ground_reaction_and_imu(wrenches, positions, rotations, terms.com, R, self.imu_in_base, state.imu_acc,
-                                _per_periods(self._acc_alpha, periods), zmp, grf, com_acc, self._acc_filtered)
-        cog = self.kalman.update(terms.com, zmp, com_acc, zmp_rate_reference, periods)
         self._ticks += periods
-        soles = {f: self.anchors[i].copy() for i, f in enumerate(self.feet) if self._in_stance[i]}
+        anchors = self.anchors.copy()
+        soles = {f: anchors[i] for i, f in enumerate(self.feet) if self._in_stance[i]}
         return EstimatedState(state.t, q, v, self.stance, soles, terms, wrenches, grf, zmp, cog,
                               self._acc_filtered.copy(), self._ticks * self.period >= self.config.warmup_s,
                               self.heading)
@@ -408,13 +406,10 @@ class StateEstimator:
         the soles relative to the base from one kinematics pass with the base at the origin, at rest."""
         model, data = self.model, self.data
         pin.forwardKinematics(model, data, q, v)
-        relative, tilt, velocity = self._relative, self._tilt, self._velocity
-        for i, fid in enumerate(self._sole_ids):
-            placement = pin.updateFramePlacement(model, data, fid)
-            relative[i], tilt[i] = placement.translation, placement.rotation[2, 2]
-            velocity[i] = pin.getFrameVelocity(model, data, fid, LWA).linear
+        soles = tuple([pin.updateFramePlacement(model, data, fid).homogeneous for fid in self._sole_ids])
+        velocities = tuple([pin.getFrameVelocity(model, data, fid, LWA).linear for fid in self._sole_ids])
         config = self.config
-        leg_odometry(t, relative, tilt, velocity, self._R, self.anchors, self.load_share, self.friction_use,
+        leg_odometry(t, soles, velocities, self._R, self.anchors, self.load_share, self.friction_use,
                      self._in_stance, self._last_slip, self._flat_cosine, config.slip_load_share,
                      config.slip_tolerance, config.slip_memory, q, v)
 

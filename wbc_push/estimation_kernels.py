@@ -34,18 +34,19 @@ def filter_wrenches(raw: np.ndarray, filtered: np.ndarray, first: bool, alpha: f
 
 
 @njit(cache=True)
-def observe_wrenches(J: np.ndarray, M: np.ndarray, nle: np.ndarray, tau: np.ndarray, v: np.ndarray,
+def observe_wrenches(jacobians: tuple, M: np.ndarray, nle: np.ndarray, tau: np.ndarray, v: np.ndarray,
                      v_prev: np.ndarray, has_prev: bool, period: float, damping: float, singular_value_sq: float,
                      JJt: np.ndarray, rhs: np.ndarray, raw: np.ndarray, filtered: np.ndarray, alpha: float,
                      max_normal_force: float) -> tuple[int, int]:
     """Foot wrenches from the measured joint torques (`estimation.JointTorqueWrenchObserver`): on the actuated
     rows a (the last n of nv), g = h_a − τ + M_a (v − v_prev)/T (the finite difference only with a previous v),
-    JJᵀ and J g with J the feet's stacked LOCAL Jacobians' actuated columns (written to `JJt`, `rhs`), then
+    JJᵀ and J g with J the feet's stacked LOCAL Jacobians' actuated columns (`jacobians`: one 6 x nv per foot;
+    JJᵀ, J g written to `JJt`, `rhs`), then
     (JJᵀ + λ₀ I) f = J g by Cholesky. With `singular_value_sq` ε² > 0 the plain solve stands only when no
     direction is near singular: λ_min(JJᵀ + λ₀ I) ≥ 1/‖L⁻¹‖²_F ≥ ε²; else nothing is filtered and EIGEN is
     returned (the caller damps selectively on the eigen-decomposition, then calls `filter_wrenches`). The
     plain solve's f goes to `raw` and through `filter_wrenches`. Returns (PLAIN or EIGEN, feet rejected)."""
-    k, nv = J.shape
+    k, nv = 6 * len(jacobians), M.shape[0]
     n = tau.shape[0]
     off = nv - n
     g = np.empty(n)
@@ -61,14 +62,16 @@ def observe_wrenches(J: np.ndarray, M: np.ndarray, nle: np.ndarray, tau: np.ndar
                 total += M[off + j, c] * dv[c]
             g[j] += total
     for a in range(k):
+        Ja, ra = jacobians[a // 6], a % 6
         total = 0.0
         for j in range(n):
-            total += J[a, off + j] * g[j]
+            total += Ja[ra, off + j] * g[j]
         rhs[a] = total
         for b in range(a, k):
+            Jb, rb = jacobians[b // 6], b % 6
             total = 0.0
             for j in range(n):
-                total += J[a, off + j] * J[b, off + j]
+                total += Ja[ra, off + j] * Jb[rb, off + j]
             JJt[a, b] = JJt[b, a] = total
     # Cholesky L Lᵀ = JJᵀ + λ₀ I
     L = np.zeros((k, k))
@@ -121,13 +124,13 @@ def zmp_from_foot_wrenches(sole_positions: np.ndarray, sole_rotations: np.ndarra
                            min_normal_force: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """ZMP on flat ground from foot wrenches, eq. (4) generalised to both horizontal axes.
 
-    Each foot i has its sole frame at p_i with rotation R_i and a ground wrench (f_i, m_i) in that frame,
-    the moment taken about p_i. With F_i = R_i f_i and M_i = R_i m_i in the world, the CoP of foot i is
-    p_i + (−M_iy, M_ix) / F_iz and the ZMP is Σ_i CoP_i F_iz / Σ_i F_iz (eq. (4): x_L + x_LCOP, etc.).
+    Each foot i has its sole frame at p_i with rotation R_i (rows of arrays, or tuples) and a ground wrench
+    (f_i, m_i) in that frame, the moment taken about p_i. With F_i = R_i f_i and M_i = R_i m_i in the world, the
+    CoP of foot i is p_i + (−M_iy, M_ix) / F_iz and the ZMP is Σ_i CoP_i F_iz / Σ_i F_iz (eq. (4): x_L + x_LCOP, etc.).
     Returns (zmp_xy, total ground force in the world); the ZMP is NaN when Σ F_z < min_normal_force.
     """
     fx = fy = fz = mx = my = zx = zy = 0.0
-    for i in range(sole_positions.shape[0]):
+    for i in range(len(sole_positions)):
         R, w = sole_rotations[i], wrenches[i]
         foot_fz = R[2, 0] * w[0] + R[2, 1] * w[1] + R[2, 2] * w[2]
         fx += R[0, 0] * w[0] + R[0, 1] * w[1] + R[0, 2] * w[2]
@@ -135,8 +138,8 @@ def zmp_from_foot_wrenches(sole_positions: np.ndarray, sole_rotations: np.ndarra
         fz += foot_fz
         mx += R[0, 0] * w[3] + R[0, 1] * w[4] + R[0, 2] * w[5]
         my += R[1, 0] * w[3] + R[1, 1] * w[4] + R[1, 2] * w[5]
-        zx += foot_fz * sole_positions[i, 0]
-        zy += foot_fz * sole_positions[i, 1]
+        zx += foot_fz * sole_positions[i][0]
+        zy += foot_fz * sole_positions[i][1]
     total = np.empty(3)
     total[0], total[1], total[2] = fx, fy, fz
     zmp = np.empty(2)
@@ -178,13 +181,14 @@ def base_state(imu_quat: np.ndarray, base_in_imu: np.ndarray, imu_in_base: np.nd
 
 
 @njit(cache=True)
-def leg_odometry(t: float, relative: np.ndarray, tilt_cosine: np.ndarray, velocity: np.ndarray, R: np.ndarray,
-                 anchors: np.ndarray, load_share: np.ndarray, friction_use: np.ndarray, stance: np.ndarray,
-                 slip: np.ndarray, flat_cosine: float, slip_load_share: float, slip_tolerance: float,
-                 slip_memory: float, q: np.ndarray, v: np.ndarray) -> None:
+def leg_odometry(t: float, soles: tuple, sole_velocities: tuple, R: np.ndarray, anchors: np.ndarray,
+                 load_share: np.ndarray, friction_use: np.ndarray, stance: np.ndarray, slip: np.ndarray,
+                 flat_cosine: float, slip_load_share: float, slip_tolerance: float, slip_memory: float,
+                 q: np.ndarray, v: np.ndarray) -> None:
     """The base position q[:3] and linear velocity v[:3] (base frame) from the leg kinematics, in place.
 
-    Foot i's sole is at r_i from the base (world axes) and moves at ṙ_i (the base fixed); its anchor a_i is where
+    Foot i's sole is at r_i from the base (world axes: `soles`, one 4x4 homogeneous placement per foot, the base
+    at the origin) and moves at ṙ_i (the base fixed: `sole_velocities`, linear); its anchor a_i is where
     it stands in the world (`anchors`, rows; NaN in the first: none yet, then a_i = r_i − z̄ with z̄ the soles'
     mean height). The base is p = Σ w_i (a_i − r_i) and ṗ = −Σ w_i ṙ_i, v[:3] = Rᵀ ṗ, over the feet in
     `stance`: all feet in stance weigh by their `load_share` s_i, only the flat ones (sole z axis cosine to the
@@ -195,7 +199,12 @@ def leg_odometry(t: float, relative: np.ndarray, tilt_cosine: np.ndarray, veloci
     legs' r_0 − r_1, a foot slid: the one that slid last (`slip` = [foot, time], foot −1: none) if t is within
     `slip_memory` of then, else the one with the larger `friction_use`; its anchor's x, y are set to
     a_held + r_slid − r_held, `slip` to [slid, t], and p is taken again."""
-    n = relative.shape[0]
+    n = len(soles)
+    relative, tilt_cosine, velocity = np.empty((n, 3)), np.empty(n), np.empty((n, 3))
+    for i in range(n):
+        tilt_cosine[i] = soles[i][2, 2]
+        for a in range(3):
+            relative[i, a], velocity[i, a] = soles[i][a, 3], sole_velocities[i][a]
     if math.isnan(anchors[0, 0]):
         mean_z = 0.0
         for i in range(n):
@@ -270,12 +279,12 @@ def contact_hysteresis(normal_forces: np.ndarray, in_contact: np.ndarray, on_for
 
 
 @njit(cache=True)
-def update_contacts(wrenches: np.ndarray, positions: np.ndarray, rotations: np.ndarray, lifting: np.ndarray,
+def update_contacts(wrenches: np.ndarray, positions: tuple, rotations: tuple, lifting: np.ndarray,
                     friction_alpha: float, on_force: float, off_force: float, reanchor_distance: float,
                     friction_use: np.ndarray, load_share: np.ndarray, in_contact: np.ndarray, stance: np.ndarray,
                     anchors: np.ndarray) -> int:
     """Loads, friction use and contacts from the foot wrenches (sole frames; `rotations`, `positions` the soles'
-    world placements), in place.
+    world placements, one per foot), in place.
 
     Per foot the world normal force f_z = (R e_z)·f; its load max(f_z, 0), `load_share` the loads over their sum
     (equal below 1e-6 N); `friction_use` low-passed (α = `friction_alpha`) toward |f_xy| / max(f_z^sole, 1e-6);
@@ -287,8 +296,8 @@ def update_contacts(wrenches: np.ndarray, positions: np.ndarray, rotations: np.n
     forces = np.empty(n)
     total = 0.0
     for i in range(n):
-        forces[i] = rotations[i, 2, 0] * wrenches[i, 0] + rotations[i, 2, 1] * wrenches[i, 1] \
-            + rotations[i, 2, 2] * wrenches[i, 2]
+        Ri = rotations[i]
+        forces[i] = Ri[2, 0] * wrenches[i, 0] + Ri[2, 1] * wrenches[i, 1] + Ri[2, 2] * wrenches[i, 2]
         total += max(forces[i], 0.0)
         ratio = math.hypot(wrenches[i, 0], wrenches[i, 1]) / max(wrenches[i, 2], 1e-6)
         friction_use[i] = friction_use[i] + friction_alpha * (ratio - friction_use[i])
@@ -314,16 +323,17 @@ def update_contacts(wrenches: np.ndarray, positions: np.ndarray, rotations: np.n
     for i in range(n):
         if any_new:
             if new[i] and not stance[i]:
-                dx, dy = positions[i, 0] - anchors[i, 0], positions[i, 1] - anchors[i, 1]
+                pi = positions[i]
+                dx, dy = pi[0] - anchors[i, 0], pi[1] - anchors[i, 1]
                 if math.sqrt(dx * dx + dy * dy) > reanchor_distance:
-                    anchors[i, 0], anchors[i, 1], anchors[i, 2] = positions[i, 0], positions[i, 1], 0.0
+                    anchors[i, 0], anchors[i, 1], anchors[i, 2] = pi[0], pi[1], 0.0
             stance[i] = new[i]
         mask += (1 << i) if stance[i] else 0
     return mask
 
 
 @njit(cache=True)
-def ground_reaction_and_imu(wrenches: np.ndarray, positions: np.ndarray, rotations: np.ndarray, com: np.ndarray,
+def ground_reaction_and_imu(wrenches: np.ndarray, positions: tuple, rotations: tuple, com: np.ndarray,
                             R: np.ndarray, imu_in_base: np.ndarray, imu_acc: np.ndarray, acc_alpha: float,
                             zmp: np.ndarray, grf: np.ndarray, com_acc: np.ndarray, acc_filtered: np.ndarray) -> None:
     """The measured ZMP and ground force (`zmp_from_foot_wrenches`; in flight, Σ f_z below its minimum, the ZMP
@@ -385,12 +395,11 @@ def _predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, B: np.ndarray, Q: np.n
 
 
 @njit(cache=True)
-def kalman_step(x: np.ndarray, P: np.ndarray, K: np.ndarray, F: np.ndarray, B: np.ndarray, H: np.ndarray,
-                Q: np.ndarray, R: np.ndarray, steady_step: np.ndarray, flags: np.ndarray, u: np.ndarray,
-                com: np.ndarray, zmp: np.ndarray, acc: np.ndarray, periods: int, tolerance: float,
-                out: np.ndarray) -> None:
-    """One sample of `estimation.CogKalmanFilter` (its docstring has the model), in place; the state x (per axis
-    k: COG, COG rate, ZMP at 3k..3k+2) also into `out` (axes as rows). `flags` = [initialised, steady].
+def kalman_step(arrays: tuple, u: np.ndarray, com: np.ndarray, zmp: np.ndarray, acc: np.ndarray, periods: int,
+                tolerance: float, out: np.ndarray) -> None:
+    """One sample of `estimation.CogKalmanFilter` (its docstring has the model), in place on its `arrays` (x, P, K,
+    F, B, H, Q, R, steady_step, flags); the state x (per axis k: COG, COG rate, ZMP at 3k..3k+2) also into `out`
+    (axes as rows). `flags` = [initialised, steady].
 
     The measurement z = (com_k, zmp_k, acc_k) per axis. The first sample only initialises: x = (com, 0, zmp) per
     axis, P = diag(R₀₀, R₀₀, R₁₁) per axis. Later ones predict `periods` − 1 times without the measurement
@@ -400,6 +409,7 @@ def kalman_step(x: np.ndarray, P: np.ndarray, K: np.ndarray, F: np.ndarray, B: n
       changed by less than `tolerance` max|K| entrywise the gain has converged: `steady_step` ←
       [(I − KH) F, (I − KH) B, K] and steady;
     - steady: filterpy's steady-state predict and update folded into x ← (I − KH) F x + (I − KH) B u + K z."""
+    x, P, K, F, B, H, Q, R, steady_step, flags = arrays
     n, m, axes = x.shape[0], H.shape[0], u.shape[0]
     z = np.empty(m)
     for k in range(axes):
@@ -504,3 +514,35 @@ def kalman_step(x: np.ndarray, P: np.ndarray, K: np.ndarray, F: np.ndarray, B: n
                 flags[1] = 1
     for r in range(n):
         out[r // 3, r % 3] = x[r]
+
+
+@njit(cache=True)
+def contacts_and_cog(wrenches: np.ndarray, positions: tuple, rotations: tuple, lifting: np.ndarray,
+                     friction_alpha: float, on_force: float, off_force: float, reanchor_distance: float,
+                     friction_use: np.ndarray, load_share: np.ndarray, in_contact: np.ndarray, stance: np.ndarray,
+                     anchors: np.ndarray, com: np.ndarray, R: np.ndarray, imu_in_base: np.ndarray,
+                     imu_acc: np.ndarray, acc_alpha: float, acc_filtered: np.ndarray, kalman: tuple,
+                     zmp_rate: np.ndarray, periods: int, tolerance: float, zmp: np.ndarray, grf: np.ndarray,
+                     cog: np.ndarray) -> int:
+    """The estimator's steps after the foot wrenches, in one call: `update_contacts` (returns its stance mask),
+    `ground_reaction_and_imu` (the ZMP, the ground force and the IMU's horizontal acceleration, low-passed), then
+    `kalman_step` on the COG (from `com`), that ZMP and that acceleration, with the ZMP rate as its input."""
+    mask = update_contacts(wrenches, positions, rotations, lifting, friction_alpha, on_force, off_force,
+                           reanchor_distance, friction_use, load_share, in_contact, stance, anchors)
+    com_acc = np.empty(2)
+    ground_reaction_and_imu(wrenches, positions, rotations, com, R, imu_in_base, imu_acc, acc_alpha, zmp, grf,
+                            com_acc, acc_filtered)
+    kalman_step(kalman, zmp_rate, com, zmp, com_acc, periods, tolerance, cog)
+    return mask
+
+
+@njit(cache=True)
+def state_rows(cog: np.ndarray, com: np.ndarray, com_velocity: np.ndarray) -> np.ndarray:
+    """`estimation.EstimatedState`'s rows: [[x, y, z_com], [ẋ, ẏ, ż_com], [x_zmp, y_zmp, 0]] from the filter's
+    (2, 3) state (rows x, y; columns COG, COG rate, ZMP) and the kinematic COG height and its rate."""
+    rows = np.empty((3, 3))
+    for a in range(2):
+        for c in range(3):
+            rows[c, a] = cog[a, c]
+    rows[0, 2], rows[1, 2], rows[2, 2] = com[2], com_velocity[2], 0.0
+    return rows
