@@ -300,7 +300,6 @@ class StateEstimator:
                  contact_frames: tuple[str, ...], orientation_frames: tuple[str, ...]) -> None:
         self.robot, self.config, self.period = robot, config, period
         self.model = robot.model
-        self.data = self.model.createData()
         imu = self.model.frames[self.model.getFrameId(robot.imu_link)]
         base = self.model.frames[self.model.getFrameId(robot.base_link)]
         if imu.parentJoint != base.parentJoint:
@@ -311,13 +310,15 @@ class StateEstimator:
         self._base_in_imu = np.array([qib.w, -qib.x, -qib.y, -qib.z])  # (w, x, y, z) of the inverse rotation
         self.feet = tuple(f.name for f in robot.feet)
         n = len(self.feet)
-        # the stance as `update_contacts`' bit mask -> the feet's names
+        # the stance as `update_contacts`' bit mask -> the feet's names, and (name, index) pairs
         self._stance_names = [tuple(f for i, f in enumerate(self.feet) if mask >> i & 1) for mask in range(1 << n)]
+        self._stance_rows = [tuple((f, i) for i, f in enumerate(self.feet) if mask >> i & 1) for mask in range(1 << n)]
         self._sole_ids = [self.model.getFrameId(f.sole_frame) for f in robot.feet]
         self._flat_cosine = float(np.cos(config.anchor_max_tilt))
         self._sole_frames = tuple(f.sole_frame for f in robot.feet)
         frames = tuple(dict.fromkeys((*self._sole_frames, *contact_frames)))
         self.terms_computer = ModelTermsComputer(self.model, frames, orientation_frames)
+        self.data = self.model.createData()   # the leg odometry's kinematics
         weight = robot.total_mass * GRAVITY
         self.contacts = ContactDetector(self.feet, config.contact_on_fraction * weight,
                                         config.contact_off_fraction * weight)
@@ -334,9 +335,8 @@ class StateEstimator:
             inertia = self.model.inertias[frame.parentJoint]
             sole_in_joint = frame.placement * pin.SE3(np.eye(3), foot.sole_offset)
             self._foot_inertia.append((inertia.mass, sole_in_joint.actInv(inertia.lever)))
-        # one tick's working arrays: the base rotation; per foot whether the controller lifts it
-        self._R = np.empty((3, 3))
-        self._lifting = np.zeros(n, dtype=bool)
+        self._R = np.empty((3, 3))   # this tick's base rotation
+        self._lifting: dict[tuple[str, ...], np.ndarray] = {}   # the feet a controller lifts -> a mask over `feet`
         self.reset()
 
     def reset(self) -> None:
@@ -381,9 +381,9 @@ class StateEstimator:
         positions = tuple([sole.translation for sole in sole_terms])
         rotations = tuple([sole.rotation for sole in sole_terms])
         wrenches = self._foot_wrenches(terms, state, rotations, periods)
-        lifted = self._lifting
-        for i, foot in enumerate(self.feet):
-            lifted[i] = foot in lifting
+        lifted = self._lifting.get(lifting)
+        if lifted is None:
+            lifted = self._lifting[lifting] = np.array([f in lifting for f in self.feet])
         contacts = self.contacts
         zmp, grf, cog = np.empty(2), np.empty(3), np.empty((2, 3))
         mask = contacts_and_cog(wrenches, positions, rotations, lifted, _per_periods(self._friction_alpha, periods),
@@ -395,7 +395,7 @@ class StateEstimator:
         self.stance = self._stance_names[mask]
         self._ticks += periods
         anchors = self.anchors.copy()
-        soles = {f: anchors[i] for i, f in enumerate(self.feet) if self._in_stance[i]}
+        soles = {f: anchors[i] for f, i in self._stance_rows[mask]}
         return EstimatedState(state.t, q, v, self.stance, soles, terms, wrenches, grf, zmp, cog,
                               self._acc_filtered.copy(), self._ticks * self.period >= self.config.warmup_s,
                               self.heading)

@@ -45,7 +45,9 @@ def observe_wrenches(jacobians: tuple, M: np.ndarray, nle: np.ndarray, tau: np.n
     (JJᵀ + λ₀ I) f = J g by Cholesky. With `singular_value_sq` ε² > 0 the plain solve stands only when no
     direction is near singular: λ_min(JJᵀ + λ₀ I) ≥ 1/‖L⁻¹‖²_F ≥ ε²; else nothing is filtered and EIGEN is
     returned (the caller damps selectively on the eigen-decomposition, then calls `filter_wrenches`). The
-    plain solve's f goes to `raw` and through `filter_wrenches`. Returns (PLAIN or EIGEN, feet rejected)."""
+    plain solve's f goes to `raw` and through `filter_wrenches`. Returns (PLAIN or EIGEN, feet rejected).
+    The sums over joints in JJᵀ and J g run over the span of columns where a foot's Jacobian is not zero (its
+    leg's joints; two feet's spans share none): the terms left out are zero products."""
     k, nv = 6 * len(jacobians), M.shape[0]
     n = tau.shape[0]
     off = nv - n
@@ -61,16 +63,23 @@ def observe_wrenches(jacobians: tuple, M: np.ndarray, nle: np.ndarray, tau: np.n
             for c in range(nv):
                 total += M[off + j, c] * dv[c]
             g[j] += total
+    first, last = np.full(len(jacobians), n), np.zeros(len(jacobians), dtype=np.int64)   # span: [first, last)
+    for i in range(len(jacobians)):
+        Ji = jacobians[i]
+        for r in range(6):
+            for j in range(n):
+                if Ji[r, off + j] != 0.0:
+                    first[i], last[i] = min(first[i], j), max(last[i], j + 1)
     for a in range(k):
-        Ja, ra = jacobians[a // 6], a % 6
+        Ja, ra, fa = jacobians[a // 6], a % 6, a // 6
         total = 0.0
-        for j in range(n):
+        for j in range(first[fa], last[fa]):
             total += Ja[ra, off + j] * g[j]
         rhs[a] = total
         for b in range(a, k):
-            Jb, rb = jacobians[b // 6], b % 6
+            Jb, rb, fb = jacobians[b // 6], b % 6, b // 6
             total = 0.0
-            for j in range(n):
+            for j in range(max(first[fa], first[fb]), min(last[fa], last[fb])):
                 total += Ja[ra, off + j] * Jb[rb, off + j]
             JJt[a, b] = JJt[b, a] = total
     # Cholesky L Lᵀ = JJᵀ + λ₀ I
