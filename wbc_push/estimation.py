@@ -11,6 +11,9 @@
    joint torques through the contact Jacobians and the model's dynamics (`JointTorqueWrenchObserver`);
 5. contact per foot from the wrenches, with hysteresis;
 6. the ZMP from the foot wrenches, eq. (4) in 2-D, and the COG state from `CogKalmanFilter`, eqs. (2)-(3).
+
+The arithmetic of each step is a compiled kernel of `estimation_kernels`; here are the pinocchio calls, the
+state kept between ticks and the order of the steps.
 """
 
 from __future__ import annotations

@@ -1,5 +1,7 @@
 """The estimator's numeric path as compiled kernels (numba, cached on disk): arrays in, arrays out or written in
-place. `wbc_push.estimation` calls them; the math is stated here, the state machine (anchors, contacts) there.
+place. `wbc_push.estimation` calls them and holds their state between ticks (anchors, loads, contacts, the
+filters' arrays); the pinocchio calls and the order of the steps are there, the arithmetic here. Per-foot inputs
+taken straight from pinocchio (placements, Jacobians) come as tuples of its arrays, one per foot, uncopied.
 
 Loops throughout, no numpy calls on small arrays: in numba a slice assignment or a `@` costs seconds of compile
 time, and these arrays are a few entries each.
