@@ -1,7 +1,9 @@
 """Model terms of one tick, computed once with Pinocchio and shared by every task and constraint.
 
 This is the hot path of every tick: one `computeAllTerms` pass, then only reads. Its RNEA pass runs with
-a = 0, so the frame and COG accelerations read afterwards are the drifts J̇v.
+a = 0, so the frame and COG accelerations read afterwards are the drifts J̇v. Only the frames asked for are
+placed (`updateFramePlacement` each, which also returns the placement: reading `data.oMf[i]` back costs more
+than placing the frame).
 """
 
 from __future__ import annotations
@@ -73,12 +75,11 @@ class ModelTermsComputer:
     def compute(self, q: np.ndarray, v: np.ndarray) -> ModelTerms:
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, v)
-        pin.updateFramePlacements(model, data)
         pin.centerOfMass(model, data, pin.KinematicLevel.ACCELERATION, False)
         M, nle, com, vcom, acom, Jcom, Ag, dAg = self._views
         contacts = {}
         for name, fid in self.contact_ids.items():
-            placement = data.oMf[fid]
+            placement = pin.updateFramePlacement(model, data, fid)
             contacts[name] = ContactFrameTerms(
                 placement.rotation.copy(), placement.translation.copy(),
                 pin.getFrameJacobian(model, data, fid, LOCAL),
@@ -87,7 +88,7 @@ class ModelTermsComputer:
         orientations = {}
         for name, fid in self.orientation_ids.items():
             orientations[name] = OrientationFrameTerms(
-                data.oMf[fid].rotation.copy(),
+                pin.updateFramePlacement(model, data, fid).rotation.copy(),
                 pin.getFrameJacobian(model, data, fid, LWA)[3:],
                 pin.getFrameClassicalAcceleration(model, data, fid, LWA).angular,
                 pin.getFrameVelocity(model, data, fid, LWA).angular,
