@@ -370,13 +370,24 @@ def ground_reaction_and_imu(wrenches: np.ndarray, positions: tuple, rotations: t
 
 
 @njit(cache=True)
-def _product(A: np.ndarray, B: np.ndarray, transpose_b: bool, out: np.ndarray) -> None:
-    """out = A B, or A Bᵀ with `transpose_b`."""
+def _product(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
+    """out = A B."""
     for r in range(A.shape[0]):
         for c in range(out.shape[1]):
             total = 0.0
             for k in range(A.shape[1]):
-                total += A[r, k] * (B[c, k] if transpose_b else B[k, c])
+                total += A[r, k] * B[k, c]
+            out[r, c] = total
+
+
+@njit(cache=True)
+def _product_transposed(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
+    """out = A Bᵀ."""
+    for r in range(A.shape[0]):
+        for c in range(out.shape[1]):
+            total = 0.0
+            for k in range(A.shape[1]):
+                total += A[r, k] * B[c, k]
             out[r, c] = total
 
 
@@ -398,8 +409,8 @@ def _predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, B: np.ndarray, Q: np.n
         x[r] = new[r]
     if covariance:
         FP = np.empty((n, n))
-        _product(F, P, False, FP)
-        _product(FP, F, True, P)
+        _product(F, P, FP)
+        _product_transposed(FP, F, P)
         for r in range(n):
             for c in range(n):
                 P[r, c] += Q[r, c]
@@ -435,9 +446,10 @@ def kalman_step(arrays: tuple, u: np.ndarray, com: np.ndarray, zmp: np.ndarray, 
             P[3 * k + 2, 3 * k + 2] = R[3 * k + 1, 3 * k + 1]
         flags[0] = 1
     else:
+        transient = flags[1] == 0   # the covariance is propagated until steady
         for _ in range(periods - 1):
-            _predict(x, P, F, B, Q, u, not flags[1])
-        if flags[1]:
+            _predict(x, P, F, B, Q, u, transient)
+        if not transient:
             new = np.empty(n)
             for r in range(n):
                 total = 0.0
@@ -451,11 +463,11 @@ def kalman_step(arrays: tuple, u: np.ndarray, com: np.ndarray, zmp: np.ndarray, 
             for r in range(n):
                 x[r] = new[r]
         else:
-            _predict(x, P, F, B, Q, u, True)
+            _predict(x, P, F, B, Q, u, transient)
             PHt = np.empty((n, m))
-            _product(P, H, True, PHt)
+            _product_transposed(P, H, PHt)
             S = np.empty((m, m))
-            _product(H, PHt, False, S)
+            _product(H, PHt, S)
             for r in range(m):
                 for c in range(m):
                     S[r, c] += R[r, c]
@@ -496,25 +508,25 @@ def kalman_step(arrays: tuple, u: np.ndarray, com: np.ndarray, zmp: np.ndarray, 
                     total += K[r, a] * innovation[a]
                 x[r] += total
             closed = np.empty((n, n))
-            _product(K, H, False, closed)
+            _product(K, H, closed)
             for r in range(n):
                 for c in range(n):
                     closed[r, c] = (1.0 if r == c else 0.0) - closed[r, c]
             CP = np.empty((n, n))
-            _product(closed, P, False, CP)
-            _product(CP, closed, True, P)
+            _product(closed, P, CP)
+            _product_transposed(CP, closed, P)
             KR = np.empty((n, m))
-            _product(K, R, False, KR)
+            _product(K, R, KR)
             KRK = np.empty((n, n))
-            _product(KR, K, True, KRK)
+            _product_transposed(KR, K, KRK)
             for r in range(n):
                 for c in range(n):
                     P[r, c] += KRK[r, c]
             if change < tolerance * size:
                 CF = np.empty((n, n))
-                _product(closed, F, False, CF)
+                _product(closed, F, CF)
                 CB = np.empty((n, axes))
-                _product(closed, B, False, CB)
+                _product(closed, B, CB)
                 for r in range(n):
                     for c in range(n):
                         steady_step[r, c] = CF[r, c]
