@@ -306,9 +306,12 @@ class WholeBodyQP:
         positions = np.array([terms.contacts[f].translation for f in frames])
         rotations = np.array([terms.contacts[f].rotation for f in frames])
         zmp, force = zmp_from_foot_wrenches(positions, rotations, np.array(list(wrenches.values())))
-        v, omega = terms.v[:3], terms.v[3:6]
-        a, alpha = acceleration[:3], acceleration[3:6]
-        r = self.imu_offset
-        local = a + np.cross(omega, v) + np.cross(alpha, r) + np.cross(omega, np.cross(omega, r))
+        vx, vy, vz, wx, wy, wz = terms.v[:6].tolist()
+        ax, ay, az, bx, by, bz = acceleration[:6].tolist()
+        rx, ry, rz = self.imu_offset.tolist()
+        ux, uy, uz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx      # ω × r
+        local = np.array([ax + (wy * vz - wz * vy) + (by * rz - bz * ry) + (wy * uz - wz * uy),
+                          ay + (wz * vx - wx * vz) + (bz * rx - bx * rz) + (wz * ux - wx * uz),
+                          az + (wx * vy - wy * vx) + (bx * ry - by * rx) + (wx * uy - wy * ux)])
         rotation = terms.orientations[self.robot.base_link].rotation
         return PlannedReading(zmp, force, rotation @ local)
