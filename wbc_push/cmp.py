@@ -51,8 +51,9 @@ def expected_separation(com: np.ndarray, mass: float, planned: PlannedReading) -
     horizontal force m a_IMU from the plan's IMU acceleration (what the measured CMP uses), the plan's vertical
     force and its ZMP. A swinging leg moves the COG against the pelvis and changes the angular momentum, so
     while walking this is not zero: (5) reads the pelvis acceleration, and CMP − ZMP = L̇_xy / F_z besides."""
-    force = np.array([mass * planned.imu_acceleration[0], mass * planned.imu_acceleration[1], planned.force[2]])
-    return cmp_position(com, force) - planned.zmp
+    (ax, ay, _), fz, (px, py) = planned.imu_acceleration.tolist(), float(planned.force[2]), planned.zmp.tolist()
+    cx, cy, cz = com.tolist()
+    return np.array([cx - mass * ax / fz * cz - px, cy - mass * ay / fz * cz - py])   # (5) in floats: a hot path
 
 
 def cmp_from_moment(zmp: np.ndarray, moment: np.ndarray, vertical_force: float) -> np.ndarray:
@@ -191,7 +192,7 @@ class PushSensing:
 
     def reset(self) -> None:
         self.monitor.reset()
-        self._expected: np.ndarray | None = None   # the low-passed expected separation ...
+        self._expected: tuple[float, float] | None = None   # the low-passed expected separation ...
         self._last_t: float | None = None           # ... at this sample's time
 
     def update(self, est: EstimatedState, walking: bool, planned: PlannedReading | None = None) -> PushSensingOutput:
@@ -221,11 +222,14 @@ class PushSensing:
         on every tick so that it has settled when it is used."""
         periods = 1 if self._last_t is None else max(1, round((est.t - self._last_t) / self.period))
         self._last_t = est.t
-        raw = np.zeros(2) if planned is None or not planned.force[2] > self.min_vertical_force \
-            else expected_separation(est.com, self.mass, planned)
+        if planned is None or not planned.force[2] > self.min_vertical_force:
+            rx = ry = 0.0
+        else:
+            rx, ry = expected_separation(est.com, self.mass, planned).tolist()
         if self._expected is None:
-            self._expected = raw
+            self._expected = (rx, ry)
         else:
             alpha = self._alpha if periods == 1 else 1.0 - (1.0 - self._alpha) ** periods
-            self._expected = self._expected + alpha * (raw - self._expected)
-        return self._expected.copy()
+            ex, ey = self._expected
+            self._expected = (ex + alpha * (rx - ex), ey + alpha * (ry - ey))
+        return np.array(self._expected)

@@ -302,10 +302,9 @@ class WholeBodyQP:
         its planned spatial acceleration, both in the base frame (the free flyer's first six entries)."""
         if not wrenches:
             return None
-        frames = [self.feet[s].sole_frame for s in wrenches]
-        positions = np.array([terms.contacts[f].translation for f in frames])
-        rotations = np.array([terms.contacts[f].rotation for f in frames])
-        zmp, force = zmp_from_foot_wrenches(positions, rotations, np.array(list(wrenches.values())))
+        contacts = [terms.contacts[self.feet[s].sole_frame] for s in wrenches]
+        zmp, force = zmp_from_foot_wrenches(tuple(c.translation for c in contacts), tuple(c.rotation for c in contacts),
+                                            tuple(wrenches.values()))
         vx, vy, vz, wx, wy, wz = terms.v[:6].tolist()
         ax, ay, az, bx, by, bz = acceleration[:6].tolist()
         rx, ry, rz = self.imu_offset.tolist()
