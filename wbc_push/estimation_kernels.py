@@ -14,6 +14,8 @@ import math
 import numpy as np
 from numba import njit
 
+from wbc_push.wbc.assembly import matmul_into
+
 PLAIN, EIGEN = 0, 1   # `observe_wrenches`: solved by the plain damped solve, or the caller must take the eigen path
 
 
@@ -375,17 +377,6 @@ def ground_reaction_and_imu(wrenches: np.ndarray, positions: tuple, rotations: t
 
 
 @njit(cache=True)
-def _product(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
-    """out = A B."""
-    for r in range(A.shape[0]):
-        for c in range(out.shape[1]):
-            total = 0.0
-            for k in range(A.shape[1]):
-                total += A[r, k] * B[k, c]
-            out[r, c] = total
-
-
-@njit(cache=True)
 def _product_transposed(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
     """out = A Bᵀ."""
     for r in range(A.shape[0]):
@@ -414,7 +405,7 @@ def _predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, B: np.ndarray, Q: np.n
         x[r] = new[r]
     if covariance:
         FP = np.empty((n, n))
-        _product(F, P, FP)
+        matmul_into(F, P, FP)
         _product_transposed(FP, F, P)
         for r in range(n):
             for c in range(n):
@@ -472,7 +463,7 @@ def kalman_step(arrays: tuple, u: np.ndarray, com: np.ndarray, zmp: np.ndarray, 
             PHt = np.empty((n, m))
             _product_transposed(P, H, PHt)
             S = np.empty((m, m))
-            _product(H, PHt, S)
+            matmul_into(H, PHt, S)
             for r in range(m):
                 for c in range(m):
                     S[r, c] += R[r, c]
@@ -513,15 +504,15 @@ def kalman_step(arrays: tuple, u: np.ndarray, com: np.ndarray, zmp: np.ndarray, 
                     total += K[r, a] * innovation[a]
                 x[r] += total
             closed = np.empty((n, n))
-            _product(K, H, closed)
+            matmul_into(K, H, closed)
             for r in range(n):
                 for c in range(n):
                     closed[r, c] = (1.0 if r == c else 0.0) - closed[r, c]
             CP = np.empty((n, n))
-            _product(closed, P, CP)
+            matmul_into(closed, P, CP)
             _product_transposed(CP, closed, P)
             KR = np.empty((n, m))
-            _product(K, R, KR)
+            matmul_into(K, R, KR)
             KRK = np.empty((n, n))
             _product_transposed(KR, K, KRK)
             for r in range(n):
@@ -529,9 +520,9 @@ def kalman_step(arrays: tuple, u: np.ndarray, com: np.ndarray, zmp: np.ndarray, 
                     P[r, c] += KRK[r, c]
             if change < tolerance * size:
                 CF = np.empty((n, n))
-                _product(closed, F, CF)
+                matmul_into(closed, F, CF)
                 CB = np.empty((n, axes))
-                _product(closed, B, CB)
+                matmul_into(closed, B, CB)
                 for r in range(n):
                     for c in range(n):
                         steady_step[r, c] = CF[r, c]
