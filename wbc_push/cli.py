@@ -518,6 +518,16 @@ def _output(p: argparse.ArgumentParser, json_help: str = "print one JSON object 
     p.add_argument("--debug", action="store_true", help="show the traceback of an unexpected error (a bug)")
 
 
+def _executor_options(p: argparse.ArgumentParser, workers: str) -> None:
+    """--workers, --executor and --scheduler: where a long run's trials go (`wbc_push.executors`)."""
+    p.add_argument("--workers", default=workers, metavar="N", help=f"worker processes (default {workers})")
+    p.add_argument("--executor", default="process", metavar="{" + ",".join(EXECUTORS) + "}",
+                   help="process: local worker processes; dask: a Dask distributed cluster (the 'distributed' "
+                        "extra), local unless --scheduler is given")
+    p.add_argument("--scheduler", default=None,
+                   help="Dask scheduler address (tcp://host:8786) of an existing cluster; --executor dask")
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     _files(p)
     p.add_argument("--variant", default="full", metavar="{" + ",".join(VARIANTS) + "}", help="controller variant")
@@ -616,15 +626,10 @@ def build_parser() -> argparse.ArgumentParser:
     envelope.add_argument("--high", default="1.2", metavar="MPS", help="upper end of the ΔV bisection (m/s)")
     envelope.add_argument("--tolerance", default="0.02", metavar="MPS", help="bisection tolerance on ΔV (m/s)")
     envelope.add_argument("--steps", default="6", metavar="N", help="walking: steps in the walk that is pushed")
-    envelope.add_argument("--workers", default="2", metavar="N", help="worker processes")
+    _executor_options(envelope, "2")
     envelope.add_argument("--independent-searches", action="store_true",
                           help="bisect every cell from scratch (by default no-regulator cells start their search "
                                "at the full controller's dv_max)")
-    envelope.add_argument("--executor", default="process", metavar="{" + ",".join(EXECUTORS) + "}",
-                          help="process: local worker processes; dask: a Dask distributed cluster (the "
-                               "'distributed' extra), local unless --scheduler is given")
-    envelope.add_argument("--scheduler", default=None,
-                          help="Dask scheduler address (tcp://host:8786) of an existing cluster; --executor dask")
     envelope.add_argument("--resume", action="store_true", help="skip cells already in OUT/envelope.csv")
     envelope.add_argument("--out", default="out/envelope", help="output folder (default out/envelope)")
     _output(envelope, "print one JSON object with the rows on stdout")
@@ -651,10 +656,7 @@ def build_parser() -> argparse.ArgumentParser:
     trials.add_argument("--body", default="pelvis", help="body the push is applied to")
     trials.add_argument("--push-duration", default="0.1", metavar="S", help="seconds the force acts")
     trials.add_argument("--steps", default="6", metavar="N", help="walking: steps in the walk that is pushed")
-    trials.add_argument("--workers", default="1", metavar="N", help="worker processes (default 1)")
-    trials.add_argument("--executor", default="process", metavar="{" + ",".join(EXECUTORS) + "}",
-                        help="process: local worker processes; dask: a Dask distributed cluster")
-    trials.add_argument("--scheduler", default=None, help="Dask scheduler address of an existing cluster")
+    _executor_options(trials, "1")
     trials.add_argument("--resume", action="store_true", help="keep the trials already in OUT/trials.csv")
     trials.add_argument("--compare", default=None, metavar="TASKS",
                         help="also run the same seeds with this task file (OUT/tasks, OUT/compare) and write "
@@ -681,10 +683,7 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--multi", nargs="?", const="am-decay", default=None, metavar="{am-decay,zmp-excursion}",
                       help="two objectives: success rate and the mean AM decay (default) or ZMP excursion")
     tune.add_argument("--sampler-seed", default="0", metavar="N", help="the TPE sampler's seed (default 0)")
-    tune.add_argument("--workers", default="1", metavar="N", help="worker processes (default 1)")
-    tune.add_argument("--executor", default="process", metavar="{" + ",".join(EXECUTORS) + "}",
-                      help="process: local worker processes; dask: a Dask distributed cluster")
-    tune.add_argument("--scheduler", default=None, help="Dask scheduler address of an existing cluster")
+    _executor_options(tune, "1")
     tune.add_argument("--out", default="out/tune", help="output folder (default out/tune)")
     _output(tune, "print the study's summary as one JSON object")
     tune.set_defaults(func=cmd_tune)
