@@ -112,18 +112,26 @@ def observe_wrenches(jacobians: tuple, M: np.ndarray, nle: np.ndarray, tau: np.n
                 norm += column[a] * column[a]
         if norm * singular_value_sq > 1.0:
             return EIGEN, 0
+    cholesky_solve(L, rhs, raw)
+    return PLAIN, filter_wrenches(raw, filtered, not has_filtered(filtered), alpha, max_normal_force)
+
+
+@njit(cache=True)
+def cholesky_solve(L: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
+    """x = (L Lᵀ)⁻¹ b for a lower-triangular L: forward substitution L y = b, then back substitution Lᵀ x = y
+    (b is only read, x only written)."""
+    k = L.shape[0]
     y = np.empty(k)
     for a in range(k):
-        total = rhs[a]
+        total = b[a]
         for c in range(a):
             total -= L[a, c] * y[c]
         y[a] = total / L[a, a]
     for a in range(k - 1, -1, -1):
         total = y[a]
         for c in range(a + 1, k):
-            total -= L[c, a] * raw[c]
-        raw[a] = total / L[a, a]
-    return PLAIN, filter_wrenches(raw, filtered, not has_filtered(filtered), alpha, max_normal_force)
+            total -= L[c, a] * x[c]
+        x[a] = total / L[a, a]
 
 
 @njit(cache=True)
@@ -478,16 +486,7 @@ def kalman_step(arrays: tuple, u: np.ndarray, com: np.ndarray, zmp: np.ndarray, 
             change = size = 0.0
             y = np.empty(m)
             for r in range(n):
-                for a in range(m):
-                    total = PHt[r, a]
-                    for c in range(a):
-                        total -= L[a, c] * y[c]
-                    y[a] = total / L[a, a]
-                for a in range(m - 1, -1, -1):
-                    total = y[a]
-                    for c in range(a + 1, m):
-                        total -= L[c, a] * y[c]
-                    y[a] = total / L[a, a]
+                cholesky_solve(L, PHt[r], y)
                 for a in range(m):
                     change = max(change, abs(y[a] - K[r, a]))
                     size = max(size, abs(y[a]))
