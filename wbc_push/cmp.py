@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -36,9 +37,12 @@ if TYPE_CHECKING:
     from wbc_push.wbc.qp import PlannedReading
 
 
-def cmp_position(com: np.ndarray, grf: np.ndarray) -> np.ndarray:
-    """Eq. (5), first form: CMP (x, y) from the COG (x, y, z) and the total ground reaction force."""
-    return com[:2] - grf[:2] / grf[2] * com[2]
+def cmp_position(com: np.ndarray, grf: Sequence[float] | np.ndarray) -> np.ndarray:
+    """Eq. (5), first form: CMP (x, y) from the COG (x, y, z) and the total ground reaction force (in floats:
+    every tick runs it twice)."""
+    cx, cy, cz = com.tolist()
+    fx, fy, fz = (float(f) for f in grf)
+    return np.array([cx - fx / fz * cz, cy - fy / fz * cz])
 
 
 def cog_moment(com: np.ndarray, zmp: np.ndarray, grf: np.ndarray) -> np.ndarray:
@@ -51,9 +55,8 @@ def expected_separation(com: np.ndarray, mass: float, planned: PlannedReading) -
     horizontal force m a_IMU from the plan's IMU acceleration (what the measured CMP uses), the plan's vertical
     force and its ZMP. A swinging leg moves the COG against the pelvis and changes the angular momentum, so
     while walking this is not zero: (5) reads the pelvis acceleration, and CMP − ZMP = L̇_xy / F_z besides."""
-    (ax, ay, _), fz, (px, py) = planned.imu_acceleration.tolist(), float(planned.force[2]), planned.zmp.tolist()
-    cx, cy, cz = com.tolist()
-    return np.array([cx - mass * ax / fz * cz - px, cy - mass * ay / fz * cz - py])   # (5) in floats: a hot path
+    ax, ay, _ = planned.imu_acceleration.tolist()
+    return cmp_position(com, (mass * ax, mass * ay, planned.force[2])) - planned.zmp
 
 
 def cmp_from_moment(zmp: np.ndarray, moment: np.ndarray, vertical_force: float) -> np.ndarray:
